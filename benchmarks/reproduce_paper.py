@@ -219,21 +219,37 @@ def tree_passes() -> int:
     return 1 + int(part_depths(load_preset("default").parents).max())
 
 
+PAPER_RULES = {"aggregation": "paper", "explore": 0.0, "feedback": False}
+"""The hierarchical filter's Algorithm 1 as written: eq. (8) aggregation, no exploration, no feedback."""
+
+
+def other_hpf(base: TrackConfig) -> tuple[str, dict]:
+    """The hierarchical variant compared with the reference ``base``: (label, settings).
+
+    The paper's rules when the reference is TrackConfig's default (greedy
+    aggregation, exploration, feedback); the tree aggregation when the reference
+    already follows the paper.
+    """
+    if base.aggregation == "paper":
+        return "HPF tree", {"aggregation": "tree"}
+    return "HPF paper", PAPER_RULES
+
+
 def matched_configs(base: TrackConfig, evaluations: float, n_unique: float) -> dict[str, TrackConfig]:
     """Configurations whose evaluations per frame match a hierarchical run's measured ``evaluations``.
 
     base: the reference (hierarchical) configuration; n_unique: its mean
     distinct coarse states per frame. -> {filter label: config}: Condensation
-    N = E, APF N = E / L, and the hierarchical filter with the other
-    aggregation rule and fine M = (E − U − 1) / passes (its cost is U + passes·M + 1).
+    N = E, APF N = E / L, and the other hierarchical variant (:func:`other_hpf`)
+    with fine M = (E − U − 1) / passes (its cost is U + passes·M + 1).
     """
     E = evaluations
-    other = "tree" if base.aggregation == "paper" else "paper"
-    passes = tree_passes() if other == "tree" else 1
+    label, rules = other_hpf(base)
+    passes = tree_passes() if rules["aggregation"] == "tree" else 1
     return {
         "Condensation": replace(base, filter="condensation", particles=max(1, round(E))),
         f"APF {base.layers} layers": replace(base, filter="apf", particles=max(1, round(E / base.layers))),
-        f"HPF {other}": replace(base, aggregation=other, fine=max(1, round((E - n_unique - 1) / passes))),
+        label: replace(base, **rules, fine=max(1, round((E - n_unique - 1) / passes))),
     }
 
 
@@ -252,7 +268,8 @@ def run_matched(runner: Runner, experiment: str, sequence: str, base: TrackConfi
 def run_all(runner: Runner, plan: dict, names: list[str], test: list[str], seeds: list[int]) -> None:
     """Every run of the three experiments (order: paper, equal evaluations, curve)."""
     paper = plan["paper"]
-    mono = dict(views=(paper["view"],), likelihood=paper["likelihood"], aggregation=paper["aggregation"])
+    mono = {**PAPER_RULES, "views": (paper["view"],), "likelihood": paper["likelihood"],
+            "aggregation": paper["aggregation"]}
     runner.log("Tables 1-2, Figures 4-5 (the paper's setting)")
     for name in names:
         for s in seeds:
@@ -676,8 +693,7 @@ class Report:
     # ------------------------------------------------------------------ beyond
     def equal_labels(self) -> list[str]:
         default = TrackConfig()
-        other = "tree" if default.aggregation == "paper" else "paper"
-        return ["Condensation", f"APF {default.layers} layers", f"HPF {default.aggregation}", f"HPF {other}"]
+        return ["Condensation", f"APF {default.layers} layers", f"HPF {default.aggregation}", other_hpf(default)[0]]
 
     def equal_table(self, set_name: str) -> str:
         names = self.sets[set_name]
@@ -822,7 +838,8 @@ class Report:
             "Euclidean distance over the 15 joints (mm).\n")
         add("## The paper's experiments\n")
         add(f"Monocular (camera {p['view']}), the paper's eq. (3) likelihood (`{p['likelihood']}`) and aggregation rule "
-            f"(`{p['aggregation']}`, eq. 8). The paper's numbers (HumanEva-I Combo_2, 330 frames, real video) are given "
+            f"(`{p['aggregation']}`, eq. 8), no exploration and no feedback: Algorithm 1 as written (the noise scale is "
+            f"`TrackConfig`'s, {default.noise_scale:g} · δ). The paper's numbers (HumanEva-I Combo_2, 330 frames, real video) are given "
             "for orientation only: data, masks and model differ, so only the trends can be compared.\n")
         add("### Table 1: coarse estimate against coarse + fine\n")
         add(f"{self.scope('test', ', camera C1')}.\n")
@@ -851,9 +868,11 @@ class Report:
             "the depth errors a single view cannot see.\n")
         add("## Beyond the paper: equal likelihood evaluations per frame\n")
         add(f"The reference is the hierarchical filter at `TrackConfig`'s default budget ({default.coarse} + "
-            f"{default.fine}, aggregation `{default.aggregation}`). For each sequence, views and likelihood, its measured "
+            f"{default.fine}, aggregation `{default.aggregation}`, exploration {default.explore:g}, feedback "
+            f"{'on' if default.feedback else 'off'}). For each sequence, views and likelihood, its measured "
             "evaluations per frame E (mean over seeds) set Condensation's N = E, the APF's N = E / "
-            f"{default.layers} per layer ({default.layers} layers) and, for the other aggregation rule, M = (E − U − 1) / "
+            f"{default.layers} per layer ({default.layers} layers) and, for `{other_hpf(default)[0]}` (the paper's "
+            "Algorithm 1 as written: eq. 8, no exploration, no feedback), M = (E − U − 1) / "
             "passes (U: distinct coarse states per frame; the tree rule scores the fine set once per tree depth). "
             f"{self.scope('test')}.\n")
         add(self.equal_table("test") + "\n")

@@ -343,6 +343,76 @@ def test_tree_beats_paper_when_children_depend_on_parents():
     assert np.mean(gain) > 0
 
 
+def test_greedy_aggregation_never_scores_below_its_start_and_reports_its_own_likelihood():
+    for seed in range(3):
+        flt = make("hpf", TOY, TOY_DELTA, n_coarse=40, n_fine=50, aggregation="greedy")
+        flt.initialise(toy_x0(), np.random.default_rng(seed))
+        rec = Recorder(chain_score(TOY, toy_x0() + 3 * TOY_DELTA, 2 * TOY_DELTA))
+        res = flt.step(rec)
+        coarse_ll = float(res.diagnostics["coarse_log_likelihood"])
+        best_fine = float(res.diagnostics["fine_log_likelihood"].max())
+        assert res.log_likelihood >= max(coarse_ll, best_fine)
+        assert res.log_likelihood == pytest.approx(float(rec.score(res.estimate[None]).total[0]), abs=1e-12)
+        U, M, K, depths = int(res.diagnostics["n_unique_coarse"]), flt.M, TOY.K, 3
+        assert U + M < res.n_evaluations <= U + M + K + depths
+        assert res.n_evaluations == sum(len(c) for c in rec.calls)
+        chosen = res.diagnostics["chosen"]
+        y = res.diagnostics["fine_particles"]
+        for k in np.flatnonzero(chosen >= 0):  # a part that took a fine particle's DOFs has exactly them
+            dofs = np.asarray(TOY.part_of_dof) == k
+            np.testing.assert_array_equal(res.estimate[dofs], y[chosen[k], dofs])
+
+
+def test_greedy_equals_paper_for_independent_parts():
+    # Independent parts: each part's eq. (8) swap raises the total by its own gain, so all are kept.
+    flt = {agg: make("hpf", TOY, TOY_DELTA, n_coarse=40, n_fine=60, aggregation=agg) for agg in ("paper", "greedy")}
+    target = toy_x0() + 2 * TOY_DELTA
+    for agg, f in flt.items():
+        f.initialise(toy_x0(), np.random.default_rng(5))
+    res = {agg: f.step(independent_score(TOY, target, 2 * TOY_DELTA)) for agg, f in flt.items()}
+    y = res["paper"].diagnostics["fine_particles"]
+    np.testing.assert_array_equal(y, res["greedy"].diagnostics["fine_particles"])
+    assert res["greedy"].log_likelihood >= res["paper"].log_likelihood - 1e-12
+
+
+def test_explore_redraws_one_rotation_within_its_limits():
+    flt = make("hpf", TOY, TOY_DELTA, n_coarse=30, n_fine=100, explore=0.3)
+    x0 = toy_x0()
+    flt.initialise(x0, np.random.default_rng(2))
+    res = flt.step(independent_score(TOY, x0, 2 * TOY_DELTA))
+    y, x_c = res.diagnostics["fine_particles"], res.diagnostics["coarse_estimate"]
+    far = np.abs(y - x_c) / TOY_DELTA > 6  # (M, D): beyond any eq. (5) draw
+    assert far[:70].sum() == 0  # the first (1 - explore)·M rows are eq. (5)'s
+    assert (far[70:].sum(axis=1) <= 1).all() and far[70:].sum() > 10  # the others: one DOF each, often far
+    assert not far[:, ~np.asarray(TOY.is_rotation)].any()  # translations are never redrawn
+    assert ((y >= TOY.lower) & (y <= TOY.upper)).all()
+    yaw = TOY.dof_index("yaw")  # unbounded: within ±π of its value
+    assert (np.abs(y[:, yaw] - x_c[yaw]) <= np.pi + 6 * TOY_DELTA[yaw]).all()
+
+
+def test_explore_finds_a_limb_far_outside_the_fine_spread():
+    # The arm jumps by 1.5 rad (30 δ) and its term is flat beyond 3 σ (no slope to climb, as for a limb
+    # whose image no longer overlaps its outline): eq. (5) alone stays, exploration + greedy + feedback find it.
+    x0 = toy_x0()
+    target = x0.copy()
+    target[TOY.dof_index("arm_flex")] += 1.5
+    base = independent_score(TOY, target, 2 * TOY_DELTA)
+
+    def flat_far(X):
+        parts = np.maximum(base(X).parts, -4.5)  # -½ z², floored at z = 3
+        return LikelihoodResult(total=parts.sum(1), parts=parts)
+
+    final = {}
+    for explore in (0.0, 0.4):
+        flt = make("hpf", TOY, TOY_DELTA, n_coarse=40, n_fine=100, explore=explore, aggregation="greedy",
+                   feedback=True)
+        flt.initialise(x0, np.random.default_rng(8))
+        for _ in range(10):
+            res = flt.step(flat_far)
+        final[explore] = abs(res.estimate[TOY.dof_index("arm_flex")] - target[TOY.dof_index("arm_flex")])
+    assert final[0.0] > 0.5 and final[0.4] < 0.1
+
+
 # ------------------------------------------------------------------ tracking
 @pytest.mark.parametrize("name", ["hpf", "hpf-tree", "condensation", "apf"])
 def test_filters_track_a_slowly_moving_target_on_the_default_model(name):

@@ -223,6 +223,7 @@ class LikelihoodName(str, Enum):
 class Aggregation(str, Enum):
     paper = "paper"
     tree = "tree"
+    greedy = "greedy"
 
 
 def _views(text: str | None) -> tuple[str, ...]:
@@ -267,8 +268,15 @@ def track(
     seed: int = typer.Option(0, "--seed", min=0, help="Random seed; the same seed reproduces the run bit for bit."),
     likelihood: LikelihoodName = typer.Option(LikelihoodName.silhouette, "--likelihood",
                                               help="edge-region: the paper's eq. (3); silhouette: eq. (3) + mismatch."),
-    aggregation: Aggregation = typer.Option(Aggregation.paper, "--aggregation",
-                                            help="Hierarchical filter: paper (eq. 8) or tree (parents first)."),
+    aggregation: Aggregation = typer.Option(Aggregation.greedy, "--aggregation",
+                                            help="Hierarchical filter: paper (eq. 8), tree (parents first) or "
+                                                 "greedy (parents first, kept only if the whole body scores higher)."),
+    explore: float = typer.Option(0.4, "--explore", min=0.0, max=1.0,
+                                  help="Hierarchical filter: fraction of fine particles with one rotation redrawn "
+                                       "within its limits (paper: 0)."),
+    feedback: bool = typer.Option(True, "--feedback/--no-feedback",
+                                  help="Hierarchical filter: the estimate joins the next frame's coarse set "
+                                       "(paper: no)."),
     noise_scale: float = typer.Option(2.0, "--noise-scale", help="B = scale · diag(δ) in eq. (2); 1 is the paper's."),
     fine_scale: float = typer.Option(1.0, "--fine-scale", help="D = scale · diag(δ) in eq. (5) (paper: 1)."),
     velocity_gain: float = typer.Option(0.2, "--velocity-gain", help="A in eq. (2) (paper: 0.2)."),
@@ -292,7 +300,8 @@ def track(
         else:
             cfg = TrackConfig(filter=filter.value, coarse=coarse, fine=fine, particles=particles, layers=layers,
                               views=_views(views), seed=seed, likelihood=likelihood.value,
-                              aggregation=aggregation.value, start=start, stop=stop,
+                              aggregation=aggregation.value, explore=explore, feedback=feedback,
+                              start=start, stop=stop,
                               checkpoint_every=checkpoint_every, noise_scale=noise_scale, fine_scale=fine_scale,
                               A=velocity_gain, delta_file="" if delta is None else str(delta.resolve()))
         with ExitStack() as stack:

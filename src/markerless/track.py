@@ -36,6 +36,7 @@ from markerless.dynamics import load_delta
 from markerless.errors import InputError, show_value
 from markerless.export import write_model_bvh
 from markerless.filters import FILTERS, make_filter
+from markerless.filters.hpf import AGGREGATIONS
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter, read_joints_csv
 from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
@@ -49,7 +50,12 @@ class TrackConfig:
 
     filter: "hpf" | "condensation" | "apf". coarse, fine: N and M of the
     hierarchical filter. particles: N of Condensation and the APF (per layer).
-    layers: APF layers. aggregation: "paper" | "tree" (hierarchical filter).
+    layers: APF layers. aggregation: "paper" | "tree" | "greedy" (hierarchical
+    filter). explore: fraction of fine particles with one rotation redrawn
+    within its limits; feedback: X̂(t) joins the coarse set. The defaults
+    (greedy, explore 0.4, feedback) are not the paper's Algorithm 1 — that is
+    aggregation "paper", explore 0, feedback false, noise_scale 1 — and were
+    chosen in docs/tuning.md. fine_rounds, fine_shrink: see HPFSettings.
     likelihood: "edge-region" (eq. 3) | "silhouette" (eq. 3 + mismatch).
     delta_scale: factor on the learned quantisation steps δ. delta_file: a
     TOML file of δ (``markerless learn-delta``; empty: the shipped δ). A: velocity gain
@@ -74,7 +80,7 @@ class TrackConfig:
     fine: int = 500
     particles: int = 1000
     layers: int = 5
-    aggregation: str = "paper"
+    aggregation: str = "greedy"
     likelihood: str = "silhouette"
     delta_scale: float = 1.0
     delta_file: str = ""
@@ -82,9 +88,10 @@ class TrackConfig:
     noise_scale: float = 2.0
     fine_scale: float = 1.0
     grid_scale: float = 1.0
-    feedback: bool = False
+    feedback: bool = True
     fine_rounds: int = 1
     fine_shrink: float = 0.6
+    explore: float = 0.4
     views: tuple[str, ...] = ()
     seed: int = 0
     start: int = 0
@@ -104,8 +111,9 @@ class TrackConfig:
             raise InputError(f"unknown filter {self.filter!r}; choose one of {sorted(FILTERS)}", field="filter")
         if self.likelihood not in LIKELIHOODS:
             raise InputError(f"unknown likelihood {self.likelihood!r}; choose one of {sorted(LIKELIHOODS)}", field="likelihood")
-        if self.aggregation not in ("paper", "tree"):
-            raise InputError(f"aggregation must be 'paper' or 'tree', got {self.aggregation!r}", field="aggregation")
+        if self.aggregation not in AGGREGATIONS:
+            raise InputError(f"aggregation must be one of {list(AGGREGATIONS)}, got {self.aggregation!r}",
+                             field="aggregation")
         for name in ("coarse", "fine", "particles", "layers", "fine_rounds", "n_edge", "n_region", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise InputError(f"must be at least 1, got {getattr(self, name)}", field=name)
@@ -115,6 +123,8 @@ class TrackConfig:
         if self.stop is not None and self.stop <= self.start:
             raise InputError(f"must be greater than start = {self.start} (or absent: to the end), got {self.stop}",
                              field="stop")
+        if not 0 <= self.explore <= 1:
+            raise InputError(f"must be a fraction in [0, 1], got {self.explore}", field="explore")
         for name in ("delta_scale", "sigma_g", "sigma_r", "sigma_m"):
             if not getattr(self, name) > 0:
                 raise InputError(f"must be positive, got {getattr(self, name)}", field=name)

@@ -36,6 +36,21 @@ The filter of the paper's Algorithm 1.  Each frame runs two levels.
    < d, candidate j's for depths ≥ d", score them (M more evaluations per
    depth) and let each part of depth d take its degrees of freedom from its
    best candidate.  Children are thus judged attached to their chosen parents.
+   ``"greedy"`` (not in the paper) — the per-part likelihoods of the
+   silhouette likelihood are not independent (uncovered foreground is charged
+   to the nearest part, so moving one part changes its neighbours' terms), and
+   on CMU 131_01 the paper's aggregate scored below X̂_c itself in 65 % of the
+   frames.  Starting from the better of X̂_c and the best whole fine particle,
+   parents first, each part tries its eq. (8) choice o_k and keeps it only if
+   the *whole body* scores higher: at most K + depths more evaluations, and
+   the estimate never scores below its starting point.
+
+Two further settings are not in the paper: ``explore`` redraws one rotation
+of a fraction of the fine particles uniformly within its limits (the fine
+level of eq. 5 only moves a few δ per frame, and δ learned on walking is far
+below the speed of a fast arm), and ``feedback`` puts X̂(t) back into the
+coarse set, so that what the fine level found survives to the next frame.
+TrackConfig's defaults (``markerless track``) use all three (docs/tuning.md).
 
 The estimate X̂(t) is scored once more, so ``StepResult.log_likelihood`` is
 its own; X̂(t) and X̂(t−1) drive the next frame's eq. (2).  The coarse
@@ -43,7 +58,8 @@ weights π(t) carry over to the next frame; the fine particles do not.
 
 Cost per frame: ``n_unique`` (≤ N distinct coarse states) + M + 1
 evaluations, plus ``M · (tree depth)`` with ``"tree"`` (the default model's
-tree has depths 0-2: +1000).
+tree has depths 0-2: +1000); ``"greedy"`` replaces the final 1 by at most
+K + depths (13 with the default model).
 
 References
 ----------
@@ -93,7 +109,7 @@ __all__ = [
     "unique_states",
 ]
 
-AGGREGATIONS = ("paper", "tree")
+AGGREGATIONS = ("paper", "tree", "greedy")
 
 
 @dataclass(frozen=True)
@@ -115,7 +131,9 @@ class HPFSettings:
     fine_scale:
         D = fine_scale · diag(δ) in eq. (5) (paper: 1).
     aggregation:
-        "paper" (eq. 8 as written) or "tree" (parents first).
+        "paper" (eq. 8 as written), "tree" (parents first) or "greedy"
+        (parents first, a part's choice kept only if the whole body scores
+        higher; not in the paper).
     resampling:
         Coarse resampling scheme (paper: "multinomial", binary subdivision).
     fine_rounds, fine_shrink:
@@ -128,6 +146,11 @@ class HPFSettings:
         coarse particle of lowest weight, with its own likelihood as weight, so
         the next frame's coarse level resamples around the refined estimate
         instead of only around the coarse cloud.
+    explore:
+        Not in the paper (default 0): the fraction of the M fine particles in
+        which one random rotation is redrawn uniformly within its limits
+        (within ±π for an unbounded one), so that a limb lost by more than a
+        few δ can be found again.
     """
 
     n_coarse: int = 300
@@ -141,6 +164,7 @@ class HPFSettings:
     fine_rounds: int = 1
     fine_shrink: float = 0.6
     feedback: bool = False
+    explore: float = 0.0
 
     def __post_init__(self) -> None:
         check_positive_int(self.n_coarse, "n_coarse")
@@ -154,6 +178,9 @@ class HPFSettings:
         check_bool(self.feedback, "feedback")
         check_positive_int(self.fine_rounds, "fine_rounds")
         check_positive_float(self.fine_shrink, "fine_shrink")
+        check_positive_float(self.explore, "explore", allow_zero=True)
+        if self.explore > 1:
+            raise InputError(f"must be a fraction in [0, 1], got {self.explore}", field="explore")
         if self.fine_rounds > self.n_fine:
             raise InputError(f"at most n_fine = {self.n_fine} rounds, got {self.fine_rounds}", field="fine_rounds")
 
@@ -282,20 +309,26 @@ class HierarchicalParticleFilter(ParticleSetFilter):
             omega = rng.standard_normal((m, self.D))  # (m, D)
             spread = cfg.fine_scale * cfg.fine_shrink**r * self.delta
             y = np.clip(estimate + omega * spread, self.lower, self.upper)  # eq. (5): X̂_c + D ω
+            if cfg.explore > 0:
+                self._explore(y, rng)
             if r > 0:
                 y[0] = estimate  # later rounds keep the current estimate as a candidate
             fine = self._evaluate(score, y)  # CalcBodyWeight: λ_j, eq. (7)
             n_eval += m
             if cfg.aggregation == "paper":
                 estimate, chosen = aggregate_paper(y, fine.parts, self.part_of_dof)  # EstState, eqs. (6)-(8)
+            elif cfg.aggregation == "greedy":
+                estimate, log_lik, chosen, extra = self._aggregate_greedy(score, y, fine, x_c, float(lw[j]))
+                n_tree += extra
             else:
                 estimate, chosen, extra = self._aggregate_tree(score, y, fine.parts)
                 n_tree += extra
         n_eval += n_tree
 
         # ---- the estimate's own likelihood ------------------------------------
-        log_lik = float(as_log_weights(self._evaluate(score, estimate[None]).total)[0])
-        n_eval += 1
+        if cfg.aggregation != "greedy":  # (greedy scored it already)
+            log_lik = float(as_log_weights(self._evaluate(score, estimate[None]).total)[0])
+            n_eval += 1
 
         if cfg.feedback:  # the refined estimate joins the coarse set (not in the paper)
             worst = int(np.argmin(lw))
@@ -320,10 +353,71 @@ class HierarchicalParticleFilter(ParticleSetFilter):
             },
         )
 
+    def _explore(self, y: NDArray[np.float64], rng: np.random.Generator) -> None:
+        """Redraw one rotation of each of the last ``explore · m`` rows of ``y (m, D)``
+        (in place): uniformly within its limits, or within ±π of its value if unbounded."""
+        n_wide = int(round(self.settings.explore * len(y)))
+        rotations = np.flatnonzero(self.model.is_rotation)  # (R,)
+        dof = rotations[rng.integers(0, rotations.size, size=n_wide)]  # (n_wide,)
+        rows = np.arange(len(y) - n_wide, len(y))
+        value = y[rows, dof]
+        lo = np.where(np.isfinite(self.lower[dof]), self.lower[dof], value - np.pi)
+        hi = np.where(np.isfinite(self.upper[dof]), self.upper[dof], value + np.pi)
+        y[rows, dof] = rng.uniform(lo, hi)
+
     def _round_sizes(self) -> list[int]:
         """Fine particles per round: M split as evenly as possible over ``fine_rounds``."""
         R = self.settings.fine_rounds
         return [self.M // R + (1 if r < self.M % R else 0) for r in range(R)]
+
+    def _aggregate_greedy(self, score: ScoreFn, y, fine, x_c, lx_c: float):
+        """Parents first, a part's eq. (8) choice kept only if the whole body scores higher.
+
+        Not in the paper.  Starts from the better of X̂_c and the best whole fine
+        particle; for each depth of the tree, every part of that depth tries the
+        degrees of freedom of its best fine particle o_k (eq. 8), scored as a
+        whole body (one batch per depth), and the swaps that raise the total
+        likelihood are kept (all of them if together they score higher still,
+        else the best one).  The estimate never scores below its starting point.
+
+        Parameters
+        ----------
+        y:
+            ``(M, D)`` fine particles; ``fine`` their LikelihoodResult.
+        x_c, lx_c:
+            ``(D,)`` X̂_c and its log-likelihood.
+
+        Returns
+        -------
+        estimate ``(D,)``, its log-likelihood, chosen ``(K,)`` (the fine
+        particle each part took its degrees of freedom from, -1 where the part
+        kept its starting value), and the evaluations made (≤ K + depths).
+        """
+        total = as_log_weights(fine.total)  # (M,)
+        b = int(np.argmax(total))
+        x, lx = (y[b], float(total[b])) if total[b] > lx_c else (x_c, lx_c)
+        y_paper, best = aggregate_paper(y, fine.parts, self.part_of_dof)  # (D,), (K,) eq. (8)
+        chosen = np.full(self.K, -1, dtype=np.int64)
+        n_eval = 0
+        for d in range(int(self.depth_of_part.max()) + 1):
+            parts = np.flatnonzero(self.depth_of_part == d)  # (P_d,) parts of depth d
+            swap = self.part_of_dof[None, :] == parts[:, None]  # (P_d, D) the DOFs each candidate takes
+            cand = np.where(swap, y_paper, x)  # (P_d, D) x with one part from its o_k
+            tot = as_log_weights(self._evaluate(score, cand).total)
+            n_eval += len(parts)
+            up = tot > lx  # (P_d,) swaps that help on their own
+            i = int(np.argmax(tot))
+            if not up[i]:
+                continue
+            x, lx, keep = cand[i], float(tot[i]), parts[i:i + 1]
+            if up.sum() > 1:  # try all helpful swaps of this depth together
+                both = np.where(np.isin(self.part_of_dof, parts[up]), y_paper, x)
+                l_both = float(as_log_weights(self._evaluate(score, both[None]).total)[0])
+                n_eval += 1
+                if l_both > lx:
+                    x, lx, keep = both, l_both, parts[up]
+            chosen[keep] = best[keep]
+        return x.copy(), lx, chosen, n_eval
 
     def _aggregate_tree(self, score: ScoreFn, y: NDArray[np.float64], parts: NDArray[np.float64]):
         """Aggregation along the tree, parents first (DESIGN.md §6).
