@@ -203,7 +203,7 @@ def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof
     for n in nb.prange(N):
         Rg = np.empty((K, 3, 3))
         tg = np.empty((K, 3))
-        geo = np.zeros((K, 7))  # per part, in one view: a(2), b(2), w0, w1, depth
+        geo = np.zeros((K, 10))  # per part, in one view: a(2), b(2), w0, w1, depth, b - a (2), 1/|b - a|²
         cs = np.empty(3)
         ce = np.empty(3)
         _fk_one(states[n], parents, offsets, dof_kind, dof_axis, dof_part, Rg, tg)
@@ -264,30 +264,31 @@ def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof
                     geo[k, 0], geo[k, 1] = _pixel(cs[0], cs[1], cs[2], Kv, dist, v)
                     geo[k, 2], geo[k, 3] = _pixel(ce[0], ce[1], ce[2], Kv, dist, v)
                     geo[k, 6] = mz
+                    geo[k, 7], geo[k, 8] = geo[k, 2] - geo[k, 0], geo[k, 3] - geo[k, 1]
+                    geo[k, 9] = 1.0 / max(geo[k, 7] * geo[k, 7] + geo[k, 8] * geo[k, 8], 1e-9)
             if with_coverage:
                 charge = -0.5 / (max(n_pixels[v], 1) * sigma_m * sigma_m)
                 for q in range(n_pixels[v]):
                     qu, qv = pixels[v, q, 0], pixels[v, q, 1]
-                    best = BIG
+                    # nearest part by ratio = distance to the axis / half-width; compared squared,
+                    # ratio² < best² as d² < best² · width², so the loop needs no sqrt or division
+                    best2 = BIG
                     best_k = 0
                     for k in range(K):
                         if geo[k, 6] <= 0:
-                            ratio = BIG
-                        else:
-                            abu, abv = geo[k, 2] - geo[k, 0], geo[k, 3] - geo[k, 1]
-                            length2 = max(abu * abu + abv * abv, 1e-9)
-                            s = ((qu - geo[k, 0]) * abu + (qv - geo[k, 1]) * abv) / length2
-                            s = min(max(s, 0.0), 1.0)
-                            du = qu - (geo[k, 0] + s * abu)
-                            dv = qv - (geo[k, 1] + s * abv)
-                            width = (1 - s) * geo[k, 4] + s * geo[k, 5]
-                            ratio = math.sqrt(du * du + dv * dv) / max(width, 1e-6)
-                        if ratio < best:
-                            best = ratio
+                            continue  # behind the camera: never the nearest
+                        s = ((qu - geo[k, 0]) * geo[k, 7] + (qv - geo[k, 1]) * geo[k, 8]) * geo[k, 9]
+                        s = min(max(s, 0.0), 1.0)
+                        du = qu - (geo[k, 0] + s * geo[k, 7])
+                        dv = qv - (geo[k, 1] + s * geo[k, 8])
+                        width = max((1 - s) * geo[k, 4] + s * geo[k, 5], 1e-6)
+                        d2, w2 = du * du + dv * dv, width * width
+                        if d2 < best2 * w2:
+                            best2 = d2 / w2
                             best_k = k
-                            if best < 1.0:
+                            if best2 < 1.0:
                                 break  # covered: which part covers it does not matter
-                    if not best < 1.0:
+                    if not best2 < 1.0:
                         out[n, best_k] += charge
     return out
 
