@@ -6,8 +6,9 @@ Renders (once, into a temporary folder) a 4-camera 640×480 sequence of the buil
 walk with masks, then
 
 1. times ``step`` of each filter alone on the sequence's observations
-   (hierarchical 300 + 500 with both aggregation rules, Condensation 800 and
-   1800, APF 5 × 160), median and spread over frames;
+   (hierarchical 300 + 500 with the default settings, the paper's rules and the
+   tree aggregation, Condensation 800 and 1800, APF 5 × 160), median and spread
+   over frames;
 2. times ``markerless track`` end to end (read masks, edge maps, filter,
    writing results) on the same folder;
 3. with ``--profile``, prints where one hierarchical-filter frame spends its time.
@@ -40,10 +41,13 @@ from markerless.synth.gait import gait_motion
 from markerless.synth.sequence import SynthSettings, synthesize
 from markerless.track import TrackConfig, track_sequence
 
+PAPER = dict(aggregation="paper", explore=0.0, feedback=False)  # Algorithm 1 as written
 FILTERS = {
-    "hpf 300+500 paper": TrackConfig(),
-    "hpf 300+500 paper, edge-region": TrackConfig(likelihood="edge-region"),
-    "hpf 300+500 tree": TrackConfig(aggregation="tree"),
+    "hpf 300+500 (default: greedy, explore, feedback)": TrackConfig(),
+    "hpf 300+500 default, edge-region": TrackConfig(likelihood="edge-region"),
+    "hpf 300+500 paper": TrackConfig(**PAPER),
+    "hpf 300+500 paper, edge-region": TrackConfig(likelihood="edge-region", **PAPER),
+    "hpf 300+500 tree": TrackConfig(**{**PAPER, "aggregation": "tree"}),
     "condensation 800": TrackConfig(filter="condensation", particles=800),
     "condensation 1800": TrackConfig(filter="condensation", particles=1800),
     "apf 5x160": TrackConfig(filter="apf", particles=160, layers=5),
