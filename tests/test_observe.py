@@ -11,13 +11,17 @@ from scipy import ndimage
 
 from markerless.cameras import default_rig
 from markerless.io.sequence import SequenceWriter, open_sequence
+from markerless import foreground_kernels
+from markerless import observe as obs_mod
 from markerless.observe import (
+    GAIN_STRIDE,
     ForegroundParams,
     MaskCleanup,
     MogForeground,
     MogParams,
     Observation,
     ObserveParams,
+    clean_mask,
     edge_map,
     edge_normaliser,
     estimate_gain,
@@ -140,6 +144,136 @@ def test_foreground_params_are_validated() -> None:
         foreground_mask(np.zeros((4, 4, 3), np.uint8), np.zeros((4, 5, 3), np.uint8))
 
 
+# ---------------------------------------------------------------- numba path = numpy reference
+
+
+def _raw(image: np.ndarray, plate: np.ndarray, params: ForegroundParams, backend: str) -> np.ndarray:
+    """(H, W) bool raw foreground (before cleanup) of one backend."""
+    img = obs_mod._median_u8(image, params.denoise_ksize)
+    ref = obs_mod._median_u8(plate, params.denoise_ksize)
+    raw = (obs_mod._raw_foreground_numba if backend == "numba" else obs_mod._raw_foreground_numpy)(
+        img, ref, params
+    )
+    return raw.astype(bool)
+
+
+def near_threshold_pair(seed: int, shape: tuple[int, int] = (96, 128)) -> tuple[np.ndarray, np.ndarray]:
+    """Frame and plate (H, W, 3) uint8 whose pixels sit on or next to the thresholds.
+
+    Differences with a colour distance of exactly 25 (e.g. (15, 20, 0)),
+    frames at 0.55 and 1.3 times the plate (the shadow range's ends), and
+    random colours for the rest.
+    """
+    rng = np.random.default_rng(seed)
+    plate = rng.integers(0, 256, (*shape, 3)).astype(np.int64)
+    offsets = np.array([[15, 20, 0], [0, 0, 25], [9, 12, 20], [-15, 0, -20], [14, 20, 0],
+                        [16, 20, 0], [0, 0, 0], [-25, 0, 0]])
+    image = plate + offsets[rng.integers(0, len(offsets), shape)]
+    scale = rng.choice([0.55, 1.3, 0.549, 1.301, 0.7], shape)[..., None]
+    scaled = rng.random(shape) < 0.4
+    image[scaled] = np.rint(plate * scale)[scaled]
+    other = rng.random(shape) < 0.2
+    image[other] = rng.integers(0, 256, (np.count_nonzero(other), 3))
+    return np.clip(image, 0, 255).astype(np.uint8), np.clip(plate, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize(
+    "params",
+    [
+        ForegroundParams(),
+        ForegroundParams(gain_compensation=False, denoise_ksize=0),
+        ForegroundParams(color_threshold=12.5, chroma_floor=4.0, chroma_ratio=0.25, shadow_min=0.3,
+                         highlight_max=1.8, denoise_ksize=5),
+    ],
+    ids=["default", "raw-no-gain", "other-thresholds"],
+)
+def test_numba_and_numpy_backends_give_identical_masks(seed: int, params: ForegroundParams) -> None:
+    scenes = [scene(seed)[:2], scene(seed, gain=1.45, person_bgr=(30.0, 40.0, 120.0))[:2],
+              scene(seed, gain=0.7, person_scale=0.25)[:2], near_threshold_pair(seed)]
+    for image, plate in scenes:
+        raw_numba, raw_numpy = _raw(image, plate, params, "numba"), _raw(image, plate, params, "numpy")
+        np.testing.assert_array_equal(raw_numba, raw_numpy)  # bit-identical arithmetic: no pixel differs
+        np.testing.assert_array_equal(
+            foreground_mask(image, plate, params), foreground_mask(image, plate, params, backend="numpy")
+        )
+    assert 0 < np.count_nonzero(raw_numba) < raw_numba.size  # the threshold scene is mixed
+
+
+def _gain_numpy(image: np.ndarray, plate: np.ndarray, color_threshold: float) -> np.ndarray:
+    """The reference two-pass subsample gain of foreground_mask, (3,) float32."""
+    img_s = image[::GAIN_STRIDE, ::GAIN_STRIDE].astype(np.float32)
+    plate_s = plate[::GAIN_STRIDE, ::GAIN_STRIDE].astype(np.float32)
+    gain = estimate_gain(img_s, plate_s)
+    params = ForegroundParams(color_threshold=color_threshold)
+    foreground, shadow = obs_mod._classify(img_s, plate_s * gain.astype(np.float32), params)
+    return estimate_gain(img_s, plate_s, valid=~(foreground | shadow)).astype(np.float32)
+
+
+@pytest.mark.parametrize("shape", [(240, 320), (7, 9), (13, 4), (1, 1)])
+def test_subsample_gain_by_counting_equals_numpy_medians(shape: tuple[int, int]) -> None:
+    rng = np.random.default_rng(shape[0])
+    for trial in range(4):
+        plate = rng.integers(0, 256, (*shape, 3), dtype=np.uint8)
+        image = np.clip(plate * rng.uniform(0.6, 1.6) + rng.normal(0, 8, plate.shape), 0, 255).astype(np.uint8)
+        if trial == 1:
+            plate[..., 2] = 5  # no usable plate value in channel 2: gain 1
+        if trial == 2:
+            image = rng.integers(0, 256, image.shape, dtype=np.uint8)  # few pixels pass the second test
+        gain = foreground_kernels.subsample_gain(image, plate, GAIN_STRIDE, 25.0)
+        assert gain.dtype == np.float32
+        np.testing.assert_array_equal(gain, _gain_numpy(image, plate, 25.0))
+        if trial == 1:
+            assert gain[2] == 1.0
+
+
+def test_ratio_table_ranks_every_ratio_of_bytes() -> None:
+    rank, value = foreground_kernels.ratio_table()
+    b, i = 40, 50
+    assert value[rank[256 * b + i]] == np.float32(i) / np.float32(b)
+    assert rank[256 * 20 + 10] == rank[256 * 40 + 20]  # equal ratios share a rank
+    assert np.all(np.diff(value) > 0)
+
+
+def _clean_mask_whole_image(mask: np.ndarray, cleanup: MaskCleanup) -> np.ndarray:
+    """Reference for clean_mask: every step on the whole image, no crop."""
+    m = mask.astype(np.uint8)
+    if cleanup.open_size > 1:
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cleanup.open_size,) * 2))
+    if cleanup.close_size > 1:
+        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cleanup.close_size,) * 2))
+    out = keep_largest_components(m > 0, cleanup.max_components, cleanup.min_component_ratio)
+    return fill_holes(out, cleanup.max_hole_ratio)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_clean_mask_on_the_bounding_box_equals_whole_image(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    mask = np.zeros((120, 160), bool)
+    for _ in range(rng.integers(3, 30)):  # equal-sized blobs: ties in area at the cut
+        y, x = rng.integers(0, 116), rng.integers(0, 156)
+        if rng.random() < 0.5:
+            mask[y : y + 2, x : x + 2] = True
+        else:
+            mask[y, x : x + 4] = True
+    y, x = rng.integers(0, 80), rng.integers(0, 120)
+    mask[y : y + 40, x : x + 30] = True        # a body with holes of several sizes
+    mask[y + 5, x + 5] = False
+    mask[y + 10 : y + 14, x + 10 : x + 14] = False
+    mask[y + 20 : y + 30, x + 8 : x + 22] = False
+    for cleanup in (MaskCleanup(), MaskCleanup(open_size=0, close_size=0, max_components=3),
+                    MaskCleanup(open_size=0, close_size=0, max_components=5, max_hole_ratio=None)):
+        np.testing.assert_array_equal(clean_mask(mask, cleanup), _clean_mask_whole_image(mask, cleanup))
+        np.testing.assert_array_equal(clean_mask(mask.astype(np.uint8), cleanup), clean_mask(mask, cleanup))
+    assert not clean_mask(np.zeros((8, 8), bool)).any()
+    assert clean_mask(np.ones((8, 8), bool)).all()
+
+
+def test_foreground_backend_is_validated() -> None:
+    with pytest.raises(ValueError, match="backend"):
+        foreground_mask(np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4, 3), np.uint8), backend="cuda")
+
+
 def test_keep_largest_components_exact() -> None:
     mask = np.zeros((20, 30), bool)
     mask[1:9, 1:9] = True     # 64 px
@@ -241,6 +375,36 @@ def test_edge_map_matches_reference(ksize: int, sigma: float) -> None:
     np.testing.assert_allclose(edges, reference_edge_map(mask, ksize, sigma), atol=1e-5)
     straight = edge_map(half_plane(), ksize, sigma)
     assert straight[20, 29] == pytest.approx(1.0, abs=1e-5)
+
+
+def _edge_map_whole_image(mask: np.ndarray, ksize: int, sigma: float) -> np.ndarray:
+    """edge_map's three steps with OpenCV on the whole (H, W) image, no box."""
+    boundary = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_GRADIENT, _CROSS_3).astype(np.float32)
+    blurred = cv2.GaussianBlur(boundary, (ksize, ksize), sigma, borderType=cv2.BORDER_REPLICATE)
+    return np.clip(blurred / edge_normaliser(ksize, sigma), 0.0, 1.0)
+
+
+_CROSS_3 = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+
+
+@pytest.mark.parametrize(("ksize", "sigma"), [(5, 0.0), (3, 0.0), (7, 0.0), (7, 2.0)])
+def test_edge_map_on_the_box_equals_whole_image(ksize: int, sigma: float) -> None:
+    rng = np.random.default_rng(ksize + int(10 * sigma))
+    masks = np.zeros((8, 60, 90), np.uint8)
+    for v in range(6):  # discs anywhere, also cut by the image border
+        for _ in range(int(rng.integers(1, 4))):
+            centre = (int(rng.integers(-5, 95)), int(rng.integers(-5, 65)))
+            cv2.circle(masks[v], centre, int(rng.integers(1, 25)), 1, -1)
+    masks[7] = 1  # view 6 empty, view 7 full: no outline
+    masks = masks.astype(bool)
+    edges = edge_map(masks, ksize, sigma)
+    for v in range(8):
+        whole = _edge_map_whole_image(masks[v], ksize, sigma)
+        if sigma == 0.0:  # dyadic weights: bit for bit
+            np.testing.assert_array_equal(edges[v], whole)
+        else:
+            np.testing.assert_allclose(edges[v], whole, rtol=0, atol=1e-6)
+    assert not edges[6].any() and not edges[7].any()
 
 
 def test_edge_map_orientation_and_far_field() -> None:
