@@ -172,6 +172,17 @@ def _bilinear(padded, view, u, v):
             + (padded[view, v0 + 1, u0] * (1 - fu) + padded[view, v0 + 1, u0 + 1] * fu) * fv)
 
 
+@nb.njit(**_SERIAL)
+def _axis_distance2(geo, k, qu, qv):
+    """Squared pixel distance from (qu, qv) to part k's projected axis, and its squared half-width there."""
+    s = ((qu - geo[k, 0]) * geo[k, 7] + (qv - geo[k, 1]) * geo[k, 8]) * geo[k, 9]
+    s = min(max(s, 0.0), 1.0)
+    du = qu - (geo[k, 0] + s * geo[k, 7])
+    dv = qv - (geo[k, 1] + s * geo[k, 8])
+    width = max((1 - s) * geo[k, 4] + s * geo[k, 5], 1e-6)
+    return du * du + dv * dv, width * width
+
+
 def pad_maps(maps: np.ndarray) -> np.ndarray:
     """(V, H, W) -> (V, H + 2, W + 2) with a zero border: samples outside the image read 0."""
     padded = np.zeros((maps.shape[0], maps.shape[1] + 2, maps.shape[2] + 2), dtype=np.float32)
@@ -268,8 +279,13 @@ def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof
                     geo[k, 9] = 1.0 / max(geo[k, 7] * geo[k, 7] + geo[k, 8] * geo[k, 8], 1e-9)
             if with_coverage:
                 charge = -0.5 / (max(n_pixels[v], 1) * sigma_m * sigma_m)
+                hint = 0  # the part that covered the previous pixel: raster neighbours share it
                 for q in range(n_pixels[v]):
                     qu, qv = pixels[v, q, 0], pixels[v, q, 1]
+                    if geo[hint, 6] > 0:
+                        d2, w2 = _axis_distance2(geo, hint, qu, qv)
+                        if d2 < w2:
+                            continue  # covered
                     # nearest part by ratio = distance to the axis / half-width; compared squared,
                     # ratio² < best² as d² < best² · width², so the loop needs no sqrt or division
                     best2 = BIG
@@ -277,18 +293,15 @@ def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof
                     for k in range(K):
                         if geo[k, 6] <= 0:
                             continue  # behind the camera: never the nearest
-                        s = ((qu - geo[k, 0]) * geo[k, 7] + (qv - geo[k, 1]) * geo[k, 8]) * geo[k, 9]
-                        s = min(max(s, 0.0), 1.0)
-                        du = qu - (geo[k, 0] + s * geo[k, 7])
-                        dv = qv - (geo[k, 1] + s * geo[k, 8])
-                        width = max((1 - s) * geo[k, 4] + s * geo[k, 5], 1e-6)
-                        d2, w2 = du * du + dv * dv, width * width
+                        d2, w2 = _axis_distance2(geo, k, qu, qv)
                         if d2 < best2 * w2:
                             best2 = d2 / w2
                             best_k = k
                             if best2 < 1.0:
                                 break  # covered: which part covers it does not matter
-                    if not best2 < 1.0:
+                    if best2 < 1.0:
+                        hint = best_k
+                    else:
                         out[n, best_k] += charge
     return out
 
