@@ -108,6 +108,28 @@ def test_killed_run_keeps_partial_output_and_resumes_identically(seq, tmp_path):
         np.testing.assert_array_equal(v, _arrays(cut)[k], err_msg=k)
 
 
+def test_resume_ignores_a_half_written_checkpoint_chunk(seq, tmp_path):
+    """A crash while a chunk is written leaves a temporary file; the resume must not read it."""
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    config = TrackConfig(coarse=40, fine=40, checkpoint_every=3)
+    track_sequence(seq, full, config)
+
+    def crash(f, *_):
+        if f == 7:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        track_sequence(seq, cut, config, collectors=[crash])
+    folder = cut / "checkpoint"
+    assert (folder / "state.npz").is_file()
+    for stray in ("frames_000000009.npz.tmp", "frames_000000009.npz.tmp.npz"):  # this and the old naming
+        (folder / stray).write_bytes(b"half a file")
+    track_sequence(seq, cut, config, resume=True)
+    assert _files(full) == _files(cut)
+    for k, v in _arrays(full).items():
+        np.testing.assert_array_equal(v, _arrays(cut)[k], err_msg=k)
+
+
 def test_bad_views_named(seq, tmp_path):
     result = CliRunner().invoke(app, ["track", str(seq), "--out", str(tmp_path / "o"), "--views", "C9"])
     assert result.exit_code == 2

@@ -19,6 +19,7 @@ import functools
 import json
 import math
 import os
+import re
 import shutil
 import time
 import tomllib
@@ -295,9 +296,14 @@ def subject_from_arrays(arrays, body: str = "default") -> BodyModel:
 
 
 def _savez_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """``np.savez`` to a temporary file, then rename: a crash never leaves half a file."""
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)
+    """``np.savez`` to a temporary file, then rename: a crash never leaves half a file.
+
+    The temporary name ends in ``.tmp``, so a half-written file never looks like
+    a checkpoint chunk (``frames_*.npz``) to :func:`_resume`.
+    """
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:  # a file object: np.savez would append ".npz" to a name
+        np.savez(fh, **arrays)
     os.replace(tmp, path)
 
 
@@ -390,7 +396,8 @@ def _resume(out: Path, config: TrackConfig, recorder: _Recorder, flt) -> np.rand
     done = int(state["done"])
     chunks = []
     for path in sorted(folder.glob("frames_*.npz")):
-        if int(path.stem.split("_")[1]) <= done:
+        number = re.fullmatch(r"frames_(\d+)\.npz", path.name)  # not a stray half-written file
+        if number is not None and int(number.group(1)) <= done:
             with np.load(path, allow_pickle=False) as npz:
                 chunks.append({k: npz[k] for k in npz.files})
     recorder.restore(chunks)
