@@ -264,7 +264,8 @@ class HierarchicalParticleFilter(ParticleSetFilter):
     (N, D)`` and ``coarse_log_weights (N,)``; ``coarse_ess ()``;
     ``fine_particles (M, D)``; ``fine_log_likelihood (M,)`` (totals);
     ``chosen (K,)`` the fine candidate that gave each part its degrees of
-    freedom (for "tree": in that part's depth pass); ``n_evaluations_tree ()``.
+    freedom (for "tree": in that part's depth pass; for "greedy": -1 where the part
+    kept its starting value); ``n_evaluations_tree ()`` (the extra evaluations of "tree" or "greedy").
 
     ``StepResult.log_likelihood`` is always the estimate's own (scored once).
     """
