@@ -60,7 +60,9 @@ import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
+from functools import cache
 from datetime import date
 from pathlib import Path
 
@@ -74,7 +76,7 @@ from markerless.evaluate import evaluate_run, load_track
 from markerless.filters.hpf import part_depths
 from markerless.io.joints_csv import read_joints_csv
 from markerless.io.sequence import open_sequence
-from markerless.metrics import Spread, pooled, spread
+from markerless.metrics import Spread, depth_split, pooled, spread
 from markerless.outline import OUTLINE_LAYOUT, outline_polygons, project_parts
 from markerless.track import TrackConfig, subject_from_arrays, track_sequence
 from markerless.viz import BONES, PALETTE
@@ -82,8 +84,8 @@ from markerless.viz import BONES, PALETTE
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "results.md"
 FIGURES = REPO / "docs" / "figures"
-CODE_PATHS = ("track.py", "filters", "likelihood.py", "kernels.py", "dynamics.py", "observe.py", "outline.py",
-              "body", "cameras.py", "evaluate.py", "metrics.py", "io", "data", "presets")
+CODE_PATHS = ("track.py", "filters", "likelihood.py", "kernels.py", "dynamics.py", "observe.py", "foreground_kernels.py",
+              "outline.py", "body", "cameras.py", "evaluate.py", "metrics.py", "io", "data", "presets")
 """Package files whose source is hashed into every run's key (what tracking and scoring depend on)."""
 
 PAPER_TABLE1 = {  # (coarse, fine): (precision coarse, precision coarse+fine, recall coarse, recall coarse+fine), %
@@ -219,8 +221,9 @@ def tree_passes() -> int:
     return 1 + int(part_depths(load_preset("default").parents).max())
 
 
-PAPER_RULES = {"aggregation": "paper", "explore": 0.0, "feedback": False}
-"""The hierarchical filter's Algorithm 1 as written: eq. (8) aggregation, no exploration, no feedback."""
+PAPER_RULES = {"aggregation": "paper", "explore": 0.0, "feedback": False, "fine_rounds": 1, "fine_scale": 1.0, "A": 0.2}
+"""The hierarchical filter's Algorithm 1 as written: eq. (8) aggregation, no exploration, no feedback, one fine
+round with D = diag(δ), A = 0.2 (the noise scale stays TrackConfig's)."""
 
 
 def other_hpf(base: TrackConfig) -> tuple[str, dict]:
@@ -296,15 +299,30 @@ def run_all(runner: Runner, plan: dict, names: list[str], test: list[str], seeds
 # =========================================================================== statistics
 
 
-def seed_spread(records: list[Record], metric: str, sequences: list[str], seeds: list[int]) -> Spread:
-    """Per seed, the frame-weighted mean of ``metric`` over ``sequences``; then mean ± std over seeds."""
+def seed_spread(records: list[Record], metric: str | Callable[[Record], float | None], sequences: list[str],
+                seeds: list[int]) -> Spread:
+    """Per seed, the frame-weighted mean of ``metric`` (a metrics.json key, or a function of a record)
+    over ``sequences``; then mean ± std over seeds."""
+    value = metric if callable(metric) else (lambda r: r.metrics.get(metric))
     values = []
     for s in seeds:
         rs = [r for r in records if r.seed == s and r.sequence in sequences]
-        if len(rs) != len(sequences) or any(r.metrics.get(metric) is None for r in rs):
+        per_run = [value(r) for r in rs]
+        if len(rs) != len(sequences) or any(v is None for v in per_run):
             continue
-        values.append(pooled([r.metrics[metric] for r in rs], [r.metrics["frames"] for r in rs]))
+        values.append(pooled(per_run, [r.metrics["frames"] for r in rs]))
     return spread(values)
+
+
+@cache
+def depth_errors(run: str, sequence: str, camera: str) -> tuple[float, float]:
+    """Mean depth and lateral 3D error (mm) of the run folder ``run`` against the truth of
+    the sequence folder ``sequence``, along and across ``camera``'s line of sight (metrics.depth_split)."""
+    _, estimate = read_joints_csv(Path(run) / "joints3d.csv")
+    _, truth = read_joints_csv(Path(sequence) / "groundtruth.csv")
+    centre = open_sequence(sequence).rig.subset([camera])[0].center
+    depth, lateral = depth_split(estimate, truth[: len(estimate)], centre)
+    return float(depth.mean()), float(lateral.mean())
 
 
 def compare(a: Spread, b: Spread, lower_is_better: bool) -> str:
@@ -608,7 +626,7 @@ class Report:
         return (f"{set_name} set: {len(names)} sequence{'s' if len(names) != 1 else ''}, {self.frames(names)} frames{views}, "
                 f"seeds {', '.join(map(str, self.seeds))} (n = {len(self.seeds)}); mean ± std over seeds")
 
-    def cell(self, metric: str, names: list[str], **where) -> Spread:
+    def cell(self, metric: str | Callable[[Record], float | None], names: list[str], **where) -> Spread:
         return seed_spread(self.r.select(**where), metric, names, self.seeds)
 
     # ------------------------------------------------------------------ paper
@@ -729,6 +747,32 @@ class Report:
                 row += [f"**{c.format(1)}**" if j == best else c.format(1) for j, c in enumerate(cells)]
                 rows.append(row)
         return md_table(["sequence", "action", "set", "frames"] + [f"{l} mm" for l in labels], rows)
+
+    def depth_cells(self, label: str, lik: str, camera: str) -> tuple[Spread, Spread, Spread]:
+        """3D error, its depth and its lateral part (mm) of one filter in one view, test set, equal evaluations."""
+        names = self.sets["test"]
+        recs = self.r.select(experiment="equal", label=label, likelihood=lik, views=views_label(TrackConfig(views=(camera,))))
+        split = lambda i: lambda r: depth_errors(str(r.folder), str(self.r.sequences[r.sequence][1]), camera)[i]
+        return (seed_spread(recs, "mpjpe_mm", names, self.seeds), seed_spread(recs, split(0), names, self.seeds),
+                seed_spread(recs, split(1), names, self.seeds))
+
+    def depth_table(self, camera: str) -> str:
+        rows = []
+        for lik in self.plan["equal"]["likelihoods"]:
+            for label in self.equal_labels():
+                total, depth, lateral = self.depth_cells(label, lik, camera)
+                px = self.cell(lambda r: r.metrics["mpjpe_2d_px"][camera], self.sets["test"], experiment="equal",
+                               label=label, likelihood=lik, views=views_label(TrackConfig(views=(camera,))))
+                rows.append([label, lik, total.format(1), depth.format(1), lateral.format(1), px.format(1)])
+        return md_table(["filter", "likelihood", "3D error mm", f"along {camera}'s line of sight mm",
+                         "across it mm", f"2D error in {camera} px"], rows)
+
+    def depth_findings(self, camera: str) -> None:
+        lik = TrackConfig().likelihood
+        cells = {l: self.depth_cells(l, lik, camera) for l in self.equal_labels()}
+        parts = [f"{l}: {d.mean:.0f} mm along, {a.mean:.0f} mm across" for l, (_, d, a) in cells.items()]
+        self.findings.append(f"1 view ({camera}), {lik} likelihood (test set), the mean 3D error split along and across "
+                             f"the camera's line of sight: " + "; ".join(parts) + ".")
 
     def equal_findings(self) -> None:
         names = self.sets["test"]
@@ -885,6 +929,21 @@ class Report:
             add(f"3D error (mm), {vl}, `{default.likelihood}` likelihood, equal evaluations; bold: lowest mean. "
                 f"Seeds {', '.join(map(str, self.seeds))}.\n")
             add(self.per_sequence_table(views, default.likelihood) + "\n")
+        for camera in [TrackConfig(views=tuple(v)).views[0] for v in self.plan["equal"]["views"] if len(v) == 1]:
+            add(f"### One view: what {camera} cannot see\n")
+            add(f"The 3D error of the equal-evaluation runs in camera {camera} alone, split per joint and frame into its "
+                f"component along the line of sight from {camera} to the true joint (depth, which moves the joint "
+                "along its own ray and so hardly changes the image) and the component across it (which the image "
+                f"shows); the 2D error is the projected joints' distance in {camera}. {self.scope('test')}.\n")
+            add(self.depth_table(camera) + "\n")
+            add("Reading: where the depth column carries most of the error while the 2D error stays small, the "
+                "estimate fits the image and is lost in depth. Nothing in eq. (3) measures depth directly: a limb "
+                "folded towards or away from the camera and a body that slides along the ray project to nearly the "
+                "same silhouette. An estimate that is the best single particle (the hierarchical filter's X̂_c and "
+                "X̂) takes a random step along these flat directions every frame, while a weighted mean over the "
+                "particle set (Condensation) averages them out; the paper's monocular setting has the same "
+                "ambiguity, and its Tables 1-2 measure only silhouette overlap, which does not see it.\n")
+            self.depth_findings(camera)
         add("### 3D error against likelihood evaluations per frame\n")
         add("![3D error against evaluations](figures/error_vs_evaluations.png)\n")
         add(f"Hierarchical budgets N + M = {', '.join(f'{c}+{f}' for c, f in self.plan['curve']['hpf'])} (aggregation "

@@ -11,6 +11,7 @@ from markerless.cameras import Camera, Rig
 from markerless.joints import JOINT_NAMES
 from markerless.metrics import (
     Spread,
+    depth_split,
     joint_errors,
     joint_errors_2d,
     mean_per_view,
@@ -128,3 +129,19 @@ def test_summarise_per_view_and_coarse_fields():
 
 def test_mean_per_view():
     assert mean_per_view(np.array([[1.0, 3.0], [0.0, 1.0]]), ["C1", "C2"]) == {"C1": 2.0, "C2": 0.5}
+
+
+def test_depth_split_separates_the_line_of_sight_from_the_image_plane():
+    F = 2
+    truth = np.zeros((F, J, 3))
+    truth[..., 2] = 3000.0  # every joint 3 m in front of a camera at the origin, on its axis
+    estimate = truth.copy()
+    estimate[0, :, 2] += 40.0  # frame 0: 40 mm farther away
+    estimate[1, :, 0] += 30.0  # frame 1: 30 mm sideways
+    depth, lateral = depth_split(estimate, truth, np.zeros(3))
+    np.testing.assert_allclose(depth, [[40.0] * J, [0.0] * J], atol=1e-12)
+    np.testing.assert_allclose(lateral, [[0.0] * J, [30.0] * J], atol=1e-12)
+    rng = np.random.default_rng(0)
+    estimate = truth + rng.normal(0, 50, truth.shape)
+    depth, lateral = depth_split(estimate, truth, np.array([100.0, -200.0, 0.0]))
+    np.testing.assert_allclose(depth**2 + lateral**2, joint_errors(estimate, truth) ** 2)

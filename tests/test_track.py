@@ -190,3 +190,23 @@ def test_learn_delta_command_and_track_with_it(seq, tmp_path):
     assert config.delta_file == str(delta_file.resolve())
     with np.load(out / "track.npz", allow_pickle=False) as npz:
         np.testing.assert_allclose(npz["delta"], delta * config.delta_scale)
+
+
+def test_track_command_defaults_are_track_config_defaults():
+    """`markerless track` without options runs TrackConfig() (the settings docs/tuning.md chose)."""
+    import enum
+    import inspect
+
+    from markerless import cli
+
+    config, renamed = TrackConfig(), {"velocity_gain": "A"}
+    checked = []
+    for name, param in inspect.signature(cli.track).parameters.items():
+        field = renamed.get(name, name)
+        default = getattr(param.default, "default", None)
+        if not hasattr(config, field) or default is None:
+            continue  # a command-line-only option (--out, --config, ...) or one without a default
+        value = default.value if isinstance(default, enum.Enum) else default
+        assert value == getattr(config, field), f"--{name.replace('_', '-')} defaults to {value!r}"
+        checked.append(field)
+    assert {"coarse", "fine", "aggregation", "explore", "feedback", "noise_scale", "fine_rounds"} <= set(checked)

@@ -271,15 +271,19 @@ def track(
     aggregation: Aggregation = typer.Option(Aggregation.greedy, "--aggregation",
                                             help="Hierarchical filter: paper (eq. 8), tree (parents first) or "
                                                  "greedy (parents first, kept only if the whole body scores higher)."),
-    explore: float = typer.Option(0.4, "--explore", min=0.0, max=1.0,
+    explore: float = typer.Option(0.0, "--explore", min=0.0, max=1.0,
                                   help="Hierarchical filter: fraction of fine particles with one rotation redrawn "
                                        "within its limits (paper: 0)."),
     feedback: bool = typer.Option(True, "--feedback/--no-feedback",
                                   help="Hierarchical filter: the estimate joins the next frame's coarse set "
                                        "(paper: no)."),
     noise_scale: float = typer.Option(2.0, "--noise-scale", help="B = scale · diag(δ) in eq. (2); 1 is the paper's."),
-    fine_scale: float = typer.Option(1.0, "--fine-scale", help="D = scale · diag(δ) in eq. (5) (paper: 1)."),
-    velocity_gain: float = typer.Option(0.2, "--velocity-gain", help="A in eq. (2) (paper: 0.2)."),
+    fine_scale: float = typer.Option(1.5, "--fine-scale", help="D = scale · diag(δ) in eq. (5) (paper: 1)."),
+    fine_rounds: int = typer.Option(3, "--fine-rounds", min=1,
+                                    help="Hierarchical filter: split M over this many rounds, each around the last "
+                                         "round's estimate with D shrunk by --fine-shrink (paper: 1)."),
+    fine_shrink: float = typer.Option(0.6, "--fine-shrink", help="Hierarchical filter: D's factor per fine round."),
+    velocity_gain: float = typer.Option(0.0, "--velocity-gain", help="A in eq. (2) (paper: 0.2)."),
     start: int = typer.Option(0, "--start", min=0, help="First frame."),
     stop: int | None = typer.Option(None, "--stop", min=1, help="Stop before this frame."),
     config: Path | None = typer.Option(None, "--config", dir_okay=False,
@@ -303,6 +307,7 @@ def track(
                               aggregation=aggregation.value, explore=explore, feedback=feedback,
                               start=start, stop=stop,
                               checkpoint_every=checkpoint_every, noise_scale=noise_scale, fine_scale=fine_scale,
+                              fine_rounds=fine_rounds, fine_shrink=fine_shrink,
                               A=velocity_gain, delta_file="" if delta is None else str(delta.resolve()))
         with ExitStack() as stack:
             collectors = []

@@ -54,6 +54,32 @@ def joint_errors_2d(estimate: np.ndarray, truth: np.ndarray, rig: Rig) -> np.nda
     return np.linalg.norm(rig.project(estimate) - rig.project(truth), axis=-1)
 
 
+def depth_split(estimate: np.ndarray, truth: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A joint error split along and across one camera's line of sight to the true joint.
+
+    With ``e = X̂ − X`` and ``r`` the unit ray from the camera centre to the true
+    joint X, the *depth* error is ``|e · r|`` (what one view cannot see) and the
+    *lateral* error ``|e − (e · r) r|`` (what moves the joint in that image), so
+    ``depth² + lateral² = |e|²``.
+
+    Parameters
+    ----------
+    estimate, truth : (F, J, 3) mm
+    centre : (3,) mm
+        The camera centre (:attr:`markerless.cameras.Camera.center`).
+
+    Returns
+    -------
+    depth, lateral : (F, J) mm each
+    """
+    estimate, truth = np.asarray(estimate, float), np.asarray(truth, float)
+    ray = truth - np.asarray(centre, float)
+    ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
+    e = estimate - truth
+    along = (e * ray).sum(axis=-1)  # (F, J)
+    return np.abs(along), np.linalg.norm(e - along[..., None] * ray, axis=-1)
+
+
 def silhouette_overlap(model_masks: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Precision and recall of rendered against observed silhouettes.
 

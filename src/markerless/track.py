@@ -53,18 +53,17 @@ class TrackConfig:
     hierarchical filter. particles: N of Condensation and the APF (per layer).
     layers: APF layers. aggregation: "paper" | "tree" | "greedy" (hierarchical
     filter). explore: fraction of fine particles with one rotation redrawn
-    within its limits; feedback: X̂(t) joins the coarse set. The defaults
-    (greedy, explore 0.4, feedback) are not the paper's Algorithm 1 — that is
-    aggregation "paper", explore 0, feedback false, noise_scale 1 — and were
-    chosen in docs/tuning.md. fine_rounds, fine_shrink: see HPFSettings.
+    within its limits; feedback: X̂(t) joins the coarse set. fine_rounds,
+    fine_shrink: see HPFSettings. The defaults (greedy, feedback, 3 fine
+    rounds with fine_scale 1.5, A = 0, noise_scale 2) are not the paper's
+    Algorithm 1 — that is aggregation "paper", feedback false, 1 fine round,
+    fine_scale 1, A = 0.2, noise_scale 1 — and were chosen on the tuning set
+    in docs/tuning.md (``benchmarks/tune.py``).
     likelihood: "edge-region" (eq. 3) | "silhouette" (eq. 3 + mismatch).
     delta_scale: factor on the learned quantisation steps δ. delta_file: a
     TOML file of δ (``markerless learn-delta``; empty: the shipped δ). A: velocity gain
-    of eq. (2) (paper 0.2). noise_scale: B = noise_scale · diag(δ) in eq. (2);
-    the paper's value is 1, the default 2 was tuned on the built-in walk (the
-    tuning set, docs/results.md): with A = 0.2 only a fifth of the velocity is
-    carried forward and the noise must cover the rest. fine_scale: D =
-    fine_scale · diag(δ) in eq. (5). grid_scale: quantisation step = grid_scale
+    of eq. (2) (paper 0.2). noise_scale: B = noise_scale · diag(δ) in eq. (2)
+    (paper 1). fine_scale: D = fine_scale · diag(δ) in eq. (5) (paper 1). grid_scale: quantisation step = grid_scale
     · δ. views: camera names (empty: all). seed: of the run's numpy Generator.
     start, stop: frames.
 
@@ -85,14 +84,14 @@ class TrackConfig:
     likelihood: str = "silhouette"
     delta_scale: float = 1.0
     delta_file: str = ""
-    A: float = 0.2
+    A: float = 0.0
     noise_scale: float = 2.0
-    fine_scale: float = 1.0
+    fine_scale: float = 1.5
     grid_scale: float = 1.0
     feedback: bool = True
-    fine_rounds: int = 1
+    fine_rounds: int = 3
     fine_shrink: float = 0.6
-    explore: float = 0.4
+    explore: float = 0.0
     views: tuple[str, ...] = ()
     seed: int = 0
     start: int = 0

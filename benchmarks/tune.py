@@ -1,0 +1,74 @@
+"""Tracking settings scored on the tuning set: the command behind docs/tuning.md's tables.
+
+    python benchmarks/tune.py '{}' '{"fine_rounds": 2}' [--seeds 0 1 2] [--views C1]
+
+Each argument is a JSON object of ``TrackConfig`` fields (``{}``: the defaults). Every
+setting is tracked on the *tuning* sequences of ``benchmarks/recipes.toml`` (the clips
+δ was learned on; rendered by make_sequences.py if missing), 4 views unless ``--views``,
+with each seed, and scored by its mean 3D error. A line per setting gives the mean ±
+sample std over seeds of the per-seed error (the mean over all frames of all the
+sequences, as docs/results.md pools them) and the per-sequence means. The test set is
+never read, so that choices made here can be judged on it by reproduce_paper.py.
+
+Runs go to ``$MARKERLESS_CACHE/tune/<setting hash>/<sequence>_<seed>`` and are reused when
+complete. Two worker processes with one numba thread each, one run per core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one run per core, in each worker
+
+import numpy as np  # noqa: E402
+
+from make_sequences import RECIPES, cache_root, ensure_sequences, load_recipes  # noqa: E402
+
+
+def run_one(job: tuple[str, dict, str, int, str]) -> tuple[str, int, np.ndarray]:
+    """Track one (sequence, seed) with the settings; (sequence, seed, per-frame 3D error (F,) mm)."""
+    name, settings, folder, seed, out = job
+    from markerless.io.joints_csv import read_joints_csv
+    from markerless.track import TrackConfig, track_sequence
+
+    done = Path(out) / "complete"
+    if not done.is_file():
+        track_sequence(folder, out, TrackConfig(**{**settings, "seed": seed}))
+        done.touch()
+    _, estimate = read_joints_csv(Path(out) / "joints3d.csv")
+    _, truth = read_joints_csv(Path(folder) / "groundtruth.csv")
+    return name, seed, np.linalg.norm(estimate - truth[: len(estimate)], axis=2).mean(axis=1)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("settings", nargs="+", help="JSON objects of TrackConfig fields")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--views", nargs="+", default=[], help="cameras (default: all 4)")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args(argv)
+    sequences = ensure_sequences(load_recipes(RECIPES), names=None, log=lambda m: print("  " + m, file=sys.stderr))
+    tuning = {n: folder for n, (recipe, folder) in sequences.items() if recipe.set == "tuning"}
+    with ProcessPoolExecutor(args.workers) as pool:
+        for text in args.settings:
+            settings = {**json.loads(text), "views": args.views}
+            key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+            root = cache_root() / "tune" / key
+            jobs = [(n, settings, str(f), s, str(root / f"{n}_{s}")) for s in args.seeds for n, f in tuning.items()]
+            errors = {(n, s): e for n, s, e in pool.map(run_one, jobs)}
+            per_seed = np.array([np.concatenate([errors[n, s] for n in tuning]).mean() for s in args.seeds])
+            per_sequence = "  ".join(f"{n} {np.mean([errors[n, s].mean() for s in args.seeds]):.1f}" for n in tuning)
+            std = per_seed.std(ddof=1) if len(per_seed) > 1 else float("nan")
+            print(f"{text:56s} {per_seed.mean():6.1f} ± {std:4.1f} mm  (seeds {np.round(per_seed, 1).tolist()};  "
+                  f"{per_sequence})", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
