@@ -43,7 +43,7 @@ from markerless.track import TrackConfig, track_sequence
 
 PAPER = dict(aggregation="paper", explore=0.0, feedback=False, fine_rounds=1, fine_scale=1.0, A=0.2)  # Algorithm 1
 FILTERS = {
-    "hpf 300+500 (default: greedy, explore, feedback)": TrackConfig(),
+    "hpf 300+500 (default: greedy, 3 fine rounds, feedback)": TrackConfig(),
     "hpf 300+500 default, edge-region": TrackConfig(likelihood="edge-region"),
     "hpf 300+500 paper": TrackConfig(**PAPER),
     "hpf 300+500 paper, edge-region": TrackConfig(likelihood="edge-region", **PAPER),

@@ -296,6 +296,25 @@ def test_hpf_fine_particles_surround_the_coarse_estimate():
     assert np.all(np.abs(z.std(0) - 1) < 0.06)
 
 
+def test_fine_rounds_split_m_and_narrow_around_the_last_estimate():
+    R, M, shrink, scale = 3, 3001, 0.6, 1.5
+    flt = make("hpf", DEFAULT, load_default_delta(), n_coarse=40, n_fine=M, fine_rounds=R, fine_shrink=shrink,
+               fine_scale=scale, aggregation="greedy")
+    assert flt._round_sizes() == [1001, 1000, 1000]
+    flt.initialise(default_x0(), np.random.default_rng(4))
+    rec = Recorder(independent_score(DEFAULT, default_x0(), 2 * flt.delta))
+    res = flt.step(rec)
+    y = res.diagnostics["fine_particles"]  # the last round's: its row 0 is the previous round's estimate
+    assert len(y) == 1000
+    assert rec.score(y[:1]).total[0] <= res.log_likelihood  # the rounds never lose their best candidate
+    free = (y[0] > DEFAULT.lower + 4 * flt.delta) & (y[0] < DEFAULT.upper - 4 * flt.delta)
+    z = (y[1:] - y[0])[:, free] / (scale * shrink ** (R - 1) * flt.delta[free])  # eq. (5) with D shrunk twice
+    assert np.all(np.abs(z.std(0) - 1) < 0.08)
+    extra = int(res.diagnostics["n_evaluations_tree"])  # greedy's own evaluations, over all rounds
+    assert res.n_evaluations == int(res.diagnostics["n_unique_coarse"]) + M + extra == sum(len(c) for c in rec.calls)
+    assert extra <= R * (DEFAULT.K + int(part_depths(DEFAULT.parents).max()) + 1)  # K + depths per round
+
+
 def load_default_delta():
     from markerless.dynamics import load_delta
 
