@@ -873,7 +873,8 @@ class Report:
             "test set; the tuning set is reported apart, for reference only.\n")
         add(md_table(["sequence", "clip", "action", "set", "frames", "segment", "rig radius mm", "render seed"], seq_rows) + "\n")
         add(f"Filter settings are `TrackConfig`'s defaults at the time of the run (A = {default.A}, noise_scale = "
-            f"{default.noise_scale}, fine_scale = {default.fine_scale}, grid_scale = {default.grid_scale}, delta_scale = "
+            f"{default.noise_scale}, fine_scale = {default.fine_scale}, fine_rounds = {default.fine_rounds}, fine_shrink = "
+            f"{default.fine_shrink}, explore = {default.explore:g}, grid_scale = {default.grid_scale}, delta_scale = "
             f"{default.delta_scale}, σ_g = {default.sigma_g}, σ_r = {default.sigma_r}, σ_m = {default.sigma_m}, "
             f"default aggregation {default.aggregation!r}, default likelihood {default.likelihood!r}), except where a "
             "table names budgets. Each cell: per seed, the mean over all frames of the set's sequences; then mean ± "
@@ -882,7 +883,8 @@ class Report:
             "Euclidean distance over the 15 joints (mm).\n")
         add("## The paper's experiments\n")
         add(f"Monocular (camera {p['view']}), the paper's eq. (3) likelihood (`{p['likelihood']}`) and aggregation rule "
-            f"(`{p['aggregation']}`, eq. 8), no exploration and no feedback: Algorithm 1 as written (the noise scale is "
+            f"(`{p['aggregation']}`, eq. 8), one fine round with D = diag(δ), A = 0.2, no exploration and no feedback: "
+            f"Algorithm 1 as written (the noise scale is "
             f"`TrackConfig`'s, {default.noise_scale:g} · δ). The paper's numbers (HumanEva-I Combo_2, 330 frames, real video) are given "
             "for orientation only: data, masks and model differ, so only the trends can be compared.\n")
         add("### Table 1: coarse estimate against coarse + fine\n")
@@ -912,11 +914,13 @@ class Report:
             "the depth errors a single view cannot see.\n")
         add("## Beyond the paper: equal likelihood evaluations per frame\n")
         add(f"The reference is the hierarchical filter at `TrackConfig`'s default budget ({default.coarse} + "
-            f"{default.fine}, aggregation `{default.aggregation}`, exploration {default.explore:g}, feedback "
+            f"{default.fine}, aggregation `{default.aggregation}`, {default.fine_rounds} fine rounds from D = "
+            f"{default.fine_scale:g} · diag(δ), A = {default.A:g}, exploration {default.explore:g}, feedback "
             f"{'on' if default.feedback else 'off'}). For each sequence, views and likelihood, its measured "
             "evaluations per frame E (mean over seeds) set Condensation's N = E, the APF's N = E / "
             f"{default.layers} per layer ({default.layers} layers) and, for `{other_hpf(default)[0]}` (the paper's "
-            "Algorithm 1 as written: eq. 8, no exploration, no feedback), M = (E − U − 1) / "
+            "Algorithm 1 as written: eq. 8, one fine round, D = diag(δ), A = 0.2, no exploration, no feedback), "
+            "M = (E − U − 1) / "
             "passes (U: distinct coarse states per frame; the tree rule scores the fine set once per tree depth). "
             f"{self.scope('test')}.\n")
         add(self.equal_table("test") + "\n")
