@@ -940,13 +940,14 @@ class Report:
                 "along its own ray and so hardly changes the image) and the component across it (which the image "
                 f"shows); the 2D error is the projected joints' distance in {camera}. {self.scope('test')}.\n")
             add(self.depth_table(camera) + "\n")
-            add("Reading: where the depth column carries most of the error while the 2D error stays small, the "
-                "estimate fits the image and is lost in depth. Nothing in eq. (3) measures depth directly: a limb "
-                "folded towards or away from the camera and a body that slides along the ray project to nearly the "
-                "same silhouette. An estimate that is the best single particle (the hierarchical filter's X̂_c and "
-                "X̂) takes a random step along these flat directions every frame, while a weighted mean over the "
-                "particle set (Condensation) averages them out; the paper's monocular setting has the same "
-                "ambiguity, and its Tables 1-2 measure only silhouette overlap, which does not see it.\n")
+            add("Reading: where the depth column carries most of the error while the 2D error stays at a few "
+                "pixels, the estimate fits the image and is lost in depth. Nothing in eq. (3) measures depth "
+                "directly: a body that slides along the rays and a limb folded towards or away from the camera "
+                "project to nearly the same silhouette, so the likelihood is flat along those directions and no "
+                "filter here holds the true depth over hundreds of frames. An estimate that is one particle (the "
+                "hierarchical filter's X̂) may wander along the flat directions more than a weighted mean "
+                "(Condensation's); the two depth columns show by how much. The paper's Tables 1-2 measure "
+                "silhouette overlap only, which cannot see this.\n")
             self.depth_findings(camera)
         add("### 3D error against likelihood evaluations per frame\n")
         add("![3D error against evaluations](figures/error_vs_evaluations.png)\n")
