@@ -62,8 +62,8 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
-from functools import cache
 from datetime import date
+from functools import cache
 from pathlib import Path
 
 import cv2

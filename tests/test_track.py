@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import enum
+import inspect
 import os
 import signal
 import subprocess
@@ -15,6 +17,7 @@ from typer.testing import CliRunner
 
 from markerless.cameras import default_rig
 from markerless.cli import app
+from markerless.cli import track as track_command
 from markerless.evaluate import evaluate_run
 from markerless.io.joints_csv import read_joints_csv
 from markerless.mocap import motion_joints
@@ -194,14 +197,9 @@ def test_learn_delta_command_and_track_with_it(seq, tmp_path):
 
 def test_track_command_defaults_are_track_config_defaults():
     """`markerless track` without options runs TrackConfig() (the settings docs/tuning.md chose)."""
-    import enum
-    import inspect
-
-    from markerless import cli
-
     config, renamed = TrackConfig(), {"velocity_gain": "A"}
     checked = []
-    for name, param in inspect.signature(cli.track).parameters.items():
+    for name, param in inspect.signature(track_command).parameters.items():
         field = renamed.get(name, name)
         default = getattr(param.default, "default", None)
         if not hasattr(config, field) or default is None:

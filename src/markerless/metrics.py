@@ -3,6 +3,8 @@
 - 3D error of a frame (DESIGN.md §3): the mean Euclidean distance over the 15
   joints, in mm (MPJPE); the error of a sequence is the mean over its frames.
 - 2D error: the same in pixels, per view, of the projected joints.
+- Depth split (:func:`depth_split`): a 3D error's components along and across one
+  camera's line of sight, which shows what a single view cannot see.
 - Silhouette overlap (DESIGN.md §6, the paper's Tables 1-2): with M the rendered
   estimate and S the observed foreground, precision = |M∩S| / |M| and
   recall = |M∩S| / |S|, averaged over frames and views. For the hierarchical

@@ -63,8 +63,9 @@ class TrackConfig:
     delta_scale: factor on the learned quantisation steps δ. delta_file: a
     TOML file of δ (``markerless learn-delta``; empty: the shipped δ). A: velocity gain
     of eq. (2) (paper 0.2). noise_scale: B = noise_scale · diag(δ) in eq. (2)
-    (paper 1). fine_scale: D = fine_scale · diag(δ) in eq. (5) (paper 1). grid_scale: quantisation step = grid_scale
-    · δ. views: camera names (empty: all). seed: of the run's numpy Generator.
+    (paper 1). fine_scale: D = fine_scale · diag(δ) in eq. (5) (paper 1).
+    grid_scale: quantisation step = grid_scale · δ. views: camera names
+    (empty: all). seed: of the run's numpy Generator.
     start, stop: frames.
 
     Every setting is checked against its annotation when a config is built
