@@ -262,8 +262,9 @@ class HierarchicalParticleFilter(ParticleSetFilter):
     ``coarse_estimate (D,)`` X̂_c; ``coarse_log_likelihood ()``;
     ``n_unique_coarse ()`` distinct coarse states scored; ``coarse_particles
     (N, D)`` and ``coarse_log_weights (N,)``; ``coarse_ess ()``;
-    ``fine_particles (M, D)``; ``fine_log_likelihood (M,)`` (totals);
-    ``chosen (K,)`` the fine candidate that gave each part its degrees of
+    ``fine_particles (M, D)``; ``fine_log_likelihood (M,)`` (totals; with
+    several fine rounds, those of the last round, whose row 0 is the previous
+    round's estimate); ``chosen (K,)`` the fine candidate that gave each part its degrees of
     freedom (for "tree": in that part's depth pass; for "greedy": -1 where the part
     kept its starting value); ``n_evaluations_tree ()`` (the extra evaluations of "tree" or "greedy").
 
