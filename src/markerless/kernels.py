@@ -183,6 +183,37 @@ def _axis_distance2(geo, k, qu, qv):
     return du * du + dv * dv, width * width
 
 
+@nb.njit(**_SERIAL)
+def _charge_uncovered(geo, K, pu, pv, n_q, charge, near_d2, near_w2, near_k, out_n):
+    """Add ``charge`` to ``out_n[k]`` (K,) for each coverage pixel (pu[q], pv[q]), q < n_q,
+    that no part covers, k being the part nearest to it by distance / half-width.
+
+    Part by part over all pixels, without branches, so that LLVM vectorises the
+    inner loop; ``near_d2``, ``near_w2``, ``near_k`` (≥ n_q) are scratch holding
+    each pixel's nearest part so far and its squared distance and half-width.
+    Ratios are compared squared and cross-multiplied (d²/w² < d²'/w²' as
+    d² · w²' < d²' · w²), so the loop has no sqrt or division. The nearest part is
+    the first of least ratio, as numpy's argmin picks it; a pixel is covered when
+    that ratio is below 1. Parts behind the camera are never the nearest.
+    """
+    for q in range(n_q):
+        near_d2[q] = BIG
+        near_w2[q] = 1.0
+        near_k[q] = 0
+    for k in range(K):
+        if geo[k, 6] <= 0:
+            continue
+        for q in range(n_q):
+            d2, w2 = _axis_distance2(geo, k, pu[q], pv[q])
+            nearer = d2 * near_w2[q] < near_d2[q] * w2
+            near_d2[q] = d2 if nearer else near_d2[q]
+            near_w2[q] = w2 if nearer else near_w2[q]
+            near_k[q] = k if nearer else near_k[q]
+    for q in range(n_q):
+        if near_d2[q] >= near_w2[q]:
+            out_n[near_k[q]] += charge
+
+
 def pad_maps(maps: np.ndarray) -> np.ndarray:
     """(V, H, W) -> (V, H + 2, W + 2) with a zero border: samples outside the image read 0."""
     padded = np.zeros((maps.shape[0], maps.shape[1] + 2, maps.shape[2] + 2), dtype=np.float32)
@@ -193,12 +224,12 @@ def pad_maps(maps: np.ndarray) -> np.ndarray:
 @nb.njit(**_PARALLEL)
 def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof_part, radii, depth_ratios,
                      Rv, tv, Kv, dist, edge_s, region_s, region_q, edges, regions, sigma_g, sigma_r,
-                     pixels, n_pixels, sigma_m, with_coverage):
+                     pixels_u, pixels_v, n_pixels, sigma_m, with_coverage):
     """Per-part log-likelihood (N, K) of eq. (3), plus the coverage term when ``with_coverage``.
 
     ``edges`` and ``regions`` are the maps with a zero border (:func:`pad_maps`);
-    ``pixels`` (V, Q, 2) the coverage pixels, of which the first ``n_pixels[v]``
-    are used in view v.
+    ``pixels_u``, ``pixels_v`` (V, Q) the coverage pixels' coordinates, of which
+    the first ``n_pixels[v]`` are used in view v.
 
     See :func:`markerless.likelihood.edge_region_terms` and
     :func:`markerless.likelihood.coverage_terms` for the definitions.
@@ -217,6 +248,11 @@ def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof
         geo = np.zeros((K, 10))  # per part, in one view: a(2), b(2), w0, w1, depth, b - a (2), 1/|b - a|²
         cs = np.empty(3)
         ce = np.empty(3)
+        sx, sy, sz = np.empty(2 * Pe + Pr), np.empty(2 * Pe + Pr), np.empty(2 * Pe + Pr)  # one part's samples
+        su, sw = np.empty(2 * Pe + Pr), np.empty(2 * Pe + Pr)  # and their pixels
+        near_d2 = np.empty(pixels_u.shape[1])  # scratch of _charge_uncovered, per coverage pixel
+        near_w2 = np.empty(pixels_u.shape[1])
+        near_k = np.empty(pixels_u.shape[1], dtype=np.int64)
         _fk_one(states[n], parents, offsets, dof_kind, dof_axis, dof_part, Rg, tg)
         for v in range(V):
             for k in range(K):
@@ -243,33 +279,35 @@ def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof
                     e_x += e_i * col_x
                 scale = math.sqrt(e_y * e_y + (depth_ratios[k] * e_x) ** 2)
                 r0, r1 = radii[k, 0], radii[k, 1]
-                edge_sum = 0.0
-                first_u, first_w = 0.0, 0.0
+                # every sample point in camera coordinates, then all projected at once (a loop
+                # LLVM vectorises), then the map lookups: edge points 2p (+ side) and 2p + 1
+                # (− side), then the region points
                 for p in range(Pe):
                     s = edge_s[p]
                     rad = ((1 - s) * r0 + s * r1) * scale
-                    px, py, pz = cs[0] + s * ax, cs[1] + s * ay, cs[2] + s * az
                     for side in range(2):
-                        sign = 1.0 if side == 0 else -1.0
-                        u, w = _pixel(px + sign * rad * ex, py + sign * rad * ey, pz + sign * rad * ez, Kv, dist, v)
-                        g = _bilinear(edges, v, u, w)
-                        edge_sum += (1.0 - g) ** 2
-                        if with_coverage and (p == 0 or p == Pe - 1):
-                            if side == 0:
-                                first_u, first_w = u, w
-                            else:
-                                half = 0.5 * math.sqrt((u - first_u) ** 2 + (w - first_w) ** 2)
-                                if p == 0:
-                                    geo[k, 4] = half
-                                if p == Pe - 1:
-                                    geo[k, 5] = half
-                region_sum = 0.0
+                        c = rad if side == 0 else -rad
+                        sx[2 * p + side] = cs[0] + s * ax + c * ex
+                        sy[2 * p + side] = cs[1] + s * ay + c * ey
+                        sz[2 * p + side] = cs[2] + s * az + c * ez
                 for p in range(Pr):
                     s = region_s[p]
-                    rad = region_q[p] * ((1 - s) * r0 + s * r1) * scale
-                    u, w = _pixel(cs[0] + s * ax + rad * ex, cs[1] + s * ay + rad * ey, cs[2] + s * az + rad * ez, Kv, dist, v)
-                    r = _bilinear(regions, v, u, w)
-                    region_sum += (1.0 - r) ** 2
+                    c = region_q[p] * ((1 - s) * r0 + s * r1) * scale
+                    sx[2 * Pe + p] = cs[0] + s * ax + c * ex
+                    sy[2 * Pe + p] = cs[1] + s * ay + c * ey
+                    sz[2 * Pe + p] = cs[2] + s * az + c * ez
+                for i in range(2 * Pe + Pr):
+                    su[i], sw[i] = _pixel(sx[i], sy[i], sz[i], Kv, dist, v)
+                edge_sum = 0.0
+                for i in range(2 * Pe):
+                    edge_sum += (1.0 - _bilinear(edges, v, su[i], sw[i])) ** 2
+                region_sum = 0.0
+                for i in range(2 * Pe, 2 * Pe + Pr):
+                    region_sum += (1.0 - _bilinear(regions, v, su[i], sw[i])) ** 2
+                if with_coverage:  # half widths at both ends, from the first and last edge pairs
+                    geo[k, 4] = 0.5 * math.sqrt((su[1] - su[0]) ** 2 + (sw[1] - sw[0]) ** 2)
+                    last = 2 * (Pe - 1)
+                    geo[k, 5] = 0.5 * math.sqrt((su[last + 1] - su[last]) ** 2 + (sw[last + 1] - sw[last]) ** 2)
                 out[n, k] += -0.5 * (edge_sum / (sigma_g * sigma_g * Mg) + region_sum / (sigma_r * sigma_r * Nr))
                 if with_coverage:
                     geo[k, 0], geo[k, 1] = _pixel(cs[0], cs[1], cs[2], Kv, dist, v)
@@ -278,31 +316,8 @@ def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof
                     geo[k, 7], geo[k, 8] = geo[k, 2] - geo[k, 0], geo[k, 3] - geo[k, 1]
                     geo[k, 9] = 1.0 / max(geo[k, 7] * geo[k, 7] + geo[k, 8] * geo[k, 8], 1e-9)
             if with_coverage:
-                charge = -0.5 / (max(n_pixels[v], 1) * sigma_m * sigma_m)
-                hint = 0  # the part that covered the previous pixel: raster neighbours share it
-                for q in range(n_pixels[v]):
-                    qu, qv = pixels[v, q, 0], pixels[v, q, 1]
-                    if geo[hint, 6] > 0:
-                        d2, w2 = _axis_distance2(geo, hint, qu, qv)
-                        if d2 < w2:
-                            continue  # covered
-                    # nearest part by ratio = distance to the axis / half-width; compared squared,
-                    # ratio² < best² as d² < best² · width², so the loop needs no sqrt or division
-                    best2 = BIG
-                    best_k = 0
-                    for k in range(K):
-                        if geo[k, 6] <= 0:
-                            continue  # behind the camera: never the nearest
-                        d2, w2 = _axis_distance2(geo, k, qu, qv)
-                        if d2 < best2 * w2:
-                            best2 = d2 / w2
-                            best_k = k
-                            if best2 < 1.0:
-                                break  # covered: which part covers it does not matter
-                    if best2 < 1.0:
-                        hint = best_k
-                    else:
-                        out[n, best_k] += charge
+                _charge_uncovered(geo, K, pixels_u[v], pixels_v[v], n_pixels[v],
+                                  -0.5 / (max(n_pixels[v], 1) * sigma_m * sigma_m), near_d2, near_w2, near_k, out[n])
     return out
 
 

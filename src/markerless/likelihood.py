@@ -215,13 +215,14 @@ class EdgeRegionLikelihood:
         if self._frame is None or self._frame[0] is not obs:  # once per observation, not per call
             pixels = foreground_samples(obs.masks, s.n_coverage) if self.coverage else np.zeros((len(self.rig), 0, 2))
             n_pixels = np.isfinite(pixels[..., 0]).sum(axis=1).astype(np.int64)  # valid rows come first
+            pixels = np.nan_to_num(pixels)
             self._frame = (obs, kernels.pad_maps(obs.edges), kernels.pad_maps(obs.regions),
-                           np.nan_to_num(pixels), n_pixels)
-        _, edges, regions, pixels, n_pixels = self._frame
+                           np.ascontiguousarray(pixels[..., 0]), np.ascontiguousarray(pixels[..., 1]), n_pixels)
+        _, edges, regions, pixels_u, pixels_v, n_pixels = self._frame
         return kernels.likelihood_parts(
             np.ascontiguousarray(states, dtype=np.float64), *self._model_arrays, *self._rig_arrays,
             self.layout.edge_s, self.layout.region_s, self.layout.region_q,
-            edges, regions, s.sigma_g, s.sigma_r, pixels, n_pixels, s.sigma_m, self.coverage,
+            edges, regions, s.sigma_g, s.sigma_r, pixels_u, pixels_v, n_pixels, s.sigma_m, self.coverage,
         )
 
     def __call__(self, states: np.ndarray, obs: Observation) -> LikelihoodResult:
