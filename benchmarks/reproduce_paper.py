@@ -874,7 +874,7 @@ class Report:
         add(md_table(["sequence", "clip", "action", "set", "frames", "segment", "rig radius mm", "render seed"], seq_rows) + "\n")
         add(f"Filter settings are `TrackConfig`'s defaults at the time of the run (A = {default.A}, noise_scale = "
             f"{default.noise_scale}, fine_scale = {default.fine_scale}, fine_rounds = {default.fine_rounds}, fine_shrink = "
-            f"{default.fine_shrink}, explore = {default.explore:g}, grid_scale = {default.grid_scale}, delta_scale = "
+            f"{default.fine_shrink}, explore = {default.explore:g}{' (first fine round)' if default.explore_first else ''}, grid_scale = {default.grid_scale}, delta_scale = "
             f"{default.delta_scale}, σ_g = {default.sigma_g}, σ_r = {default.sigma_r}, σ_m = {default.sigma_m}, "
             f"default aggregation {default.aggregation!r}, default likelihood {default.likelihood!r}), except where a "
             "table names budgets. Each cell: per seed, the mean over all frames of the set's sequences; then mean ± "
@@ -915,7 +915,7 @@ class Report:
         add("## Beyond the paper: equal likelihood evaluations per frame\n")
         add(f"The reference is the hierarchical filter at `TrackConfig`'s default budget ({default.coarse} + "
             f"{default.fine}, aggregation `{default.aggregation}`, {default.fine_rounds} fine rounds from D = "
-            f"{default.fine_scale:g} · diag(δ), A = {default.A:g}, exploration {default.explore:g}, feedback "
+            f"{default.fine_scale:g} · diag(δ), A = {default.A:g}, exploration {default.explore:g}{' in the first round' if default.explore_first else ''}, feedback "
             f"{'on' if default.feedback else 'off'}). For each sequence, views and likelihood, its measured "
             "evaluations per frame E (mean over seeds) set Condensation's N = E, the APF's N = E / "
             f"{default.layers} per layer ({default.layers} layers) and, for `{other_hpf(default)[0]}` (the paper's "

@@ -409,6 +409,21 @@ def test_explore_redraws_one_rotation_within_its_limits():
     assert (np.abs(y[:, yaw] - x_c[yaw]) <= np.pi + 6 * TOY_DELTA[yaw]).all()
 
 
+def test_explore_first_leaves_the_later_rounds_to_eq_5():
+    far_in_last_round = {}
+    for first in (False, True):
+        flt = make("hpf", TOY, TOY_DELTA, n_coarse=30, n_fine=300, explore=0.4, explore_first=first, fine_rounds=3,
+                   aggregation="greedy")
+        flt.initialise(toy_x0(), np.random.default_rng(2))
+        rec = Recorder(independent_score(TOY, toy_x0(), 2 * TOY_DELTA))
+        res = flt.step(rec)
+        y = res.diagnostics["fine_particles"]  # the last round's, around the second round's estimate y[0]
+        far_in_last_round[first] = int((np.abs(y - y[0]) / TOY_DELTA > 6).any(axis=1).sum())
+        first_round = rec.calls[1]  # after the coarse level's call
+        assert (np.abs(first_round - res.diagnostics["coarse_estimate"]) / TOY_DELTA > 6).any(axis=1).sum() > 10
+    assert far_in_last_round[True] == 0 and far_in_last_round[False] > 10
+
+
 def test_explore_finds_a_limb_far_outside_the_fine_spread():
     # The arm jumps by 1.5 rad (30 δ) and its term is flat beyond 3 σ (no slope to climb, as for a limb
     # whose image no longer overlaps its outline): eq. (5) alone stays, exploration + greedy + feedback find it.

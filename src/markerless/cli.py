@@ -271,9 +271,11 @@ def track(
     aggregation: Aggregation = typer.Option(Aggregation.greedy, "--aggregation",
                                             help="Hierarchical filter: paper (eq. 8), tree (parents first) or "
                                                  "greedy (parents first, kept only if the whole body scores higher)."),
-    explore: float = typer.Option(0.0, "--explore", min=0.0, max=1.0,
+    explore: float = typer.Option(0.4, "--explore", min=0.0, max=1.0,
                                   help="Hierarchical filter: fraction of fine particles with one rotation redrawn "
                                        "within its limits (paper: 0)."),
+    explore_first: bool = typer.Option(True, "--explore-first/--explore-every-round",
+                                       help="Hierarchical filter: only the first fine round explores."),
     feedback: bool = typer.Option(True, "--feedback/--no-feedback",
                                   help="Hierarchical filter: the estimate joins the next frame's coarse set "
                                        "(paper: no)."),
@@ -304,7 +306,7 @@ def track(
         else:
             cfg = TrackConfig(filter=filter.value, coarse=coarse, fine=fine, particles=particles, layers=layers,
                               views=_views(views), seed=seed, likelihood=likelihood.value,
-                              aggregation=aggregation.value, explore=explore, feedback=feedback,
+                              aggregation=aggregation.value, explore=explore, explore_first=explore_first, feedback=feedback,
                               start=start, stop=stop,
                               checkpoint_every=checkpoint_every, noise_scale=noise_scale, fine_scale=fine_scale,
                               fine_rounds=fine_rounds, fine_shrink=fine_shrink,

@@ -53,7 +53,8 @@ class TrackConfig:
     hierarchical filter. particles: N of Condensation and the APF (per layer).
     layers: APF layers. aggregation: "paper" | "tree" | "greedy" (hierarchical
     filter). explore: fraction of fine particles with one rotation redrawn
-    within its limits; feedback: X̂(t) joins the coarse set. fine_rounds,
+    within its limits (explore_first: in the first fine round only);
+    feedback: X̂(t) joins the coarse set. fine_rounds,
     fine_shrink: see HPFSettings. The defaults (greedy, feedback, 3 fine
     rounds with fine_scale 1.5, A = 0, noise_scale 2) are not the paper's
     Algorithm 1 — that is aggregation "paper", feedback false, 1 fine round,
@@ -92,7 +93,8 @@ class TrackConfig:
     feedback: bool = True
     fine_rounds: int = 3
     fine_shrink: float = 0.6
-    explore: float = 0.0
+    explore: float = 0.4
+    explore_first: bool = True
     views: tuple[str, ...] = ()
     seed: int = 0
     start: int = 0

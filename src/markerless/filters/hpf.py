@@ -165,6 +165,7 @@ class HPFSettings:
     fine_shrink: float = 0.6
     feedback: bool = False
     explore: float = 0.0
+    explore_first: bool = False
 
     def __post_init__(self) -> None:
         check_positive_int(self.n_coarse, "n_coarse")
@@ -311,7 +312,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
             omega = rng.standard_normal((m, self.D))  # (m, D)
             spread = cfg.fine_scale * cfg.fine_shrink**r * self.delta
             y = np.clip(estimate + omega * spread, self.lower, self.upper)  # eq. (5): X̂_c + D ω
-            if cfg.explore > 0:
+            if cfg.explore > 0 and (r == 0 or not cfg.explore_first):
                 self._explore(y, rng)
             if r > 0:
                 y[0] = estimate  # later rounds keep the current estimate as a candidate
