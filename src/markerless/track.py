@@ -56,10 +56,10 @@ class TrackConfig:
     within its limits (explore_first: in the first fine round only);
     feedback: X̂(t) joins the coarse set. fine_rounds,
     fine_shrink: see HPFSettings. The defaults (greedy, feedback, 3 fine
-    rounds with fine_scale 1.5, A = 0, noise_scale 2) are not the paper's
-    Algorithm 1 — that is aggregation "paper", feedback false, 1 fine round,
-    fine_scale 1, A = 0.2, noise_scale 1 — and were chosen on the tuning set
-    in docs/tuning.md (``benchmarks/tune.py``).
+    rounds with fine_scale 1.5, A = 0, noise_scale 2, explore 0.4 in the first
+    round) are not the paper's Algorithm 1 — that is aggregation "paper",
+    feedback false, 1 fine round, fine_scale 1, A = 0.2, noise_scale 1, explore
+    0 — and were chosen in docs/tuning.md (``benchmarks/tune.py``).
     likelihood: "edge-region" (eq. 3) | "silhouette" (eq. 3 + mismatch).
     delta_scale: factor on the learned quantisation steps δ. delta_file: a
     TOML file of δ (``markerless learn-delta``; empty: the shipped δ). A: velocity gain

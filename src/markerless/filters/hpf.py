@@ -48,8 +48,9 @@ The filter of the paper's Algorithm 1.  Each frame runs two levels.
 Two further settings are not in the paper: ``explore`` redraws one rotation
 of a fraction of the fine particles uniformly within its limits (the fine
 level of eq. 5 only moves a few δ per frame, and δ learned on walking is far
-below the speed of a fast arm), and ``feedback`` puts X̂(t) back into the
-coarse set, so that what the fine level found survives to the next frame.
+below the speed of a fast arm; ``explore_first`` keeps it to the first of
+several fine rounds), and ``feedback`` puts X̂(t) back into the coarse set,
+so that what the fine level found survives to the next frame.
 TrackConfig's defaults (``markerless track``) use all three (docs/tuning.md).
 
 The estimate X̂(t) is scored once more, so ``StepResult.log_likelihood`` is
