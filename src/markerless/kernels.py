@@ -133,26 +133,45 @@ def joint_positions(states, parents, offsets, segments, dof_kind, dof_axis, dof_
 
 
 @nb.njit(**_SERIAL)
-def _pixel(x, y, z, K, dist, v):
+def _pixel_of(x, y, z, fx, skew, cx, fy, cy, k1, k2, p1, p2, k3):
     """Camera point -> pixel (u, v) with OpenCV's distortion; see cameras.camera_to_pixels.
 
-    A point at depth 0 (which projects to infinity) goes to (-2, -2), outside the
-    image, which is where the numpy path's bilinear lookup sends it too.
+    The camera comes as its numbers (K's five, the five distortion coefficients)
+    and there are no branches, so that a loop over points vectorises; with all
+    coefficients zero the distortion leaves (xn, yn) exactly as they are. A point
+    at depth 0 (which projects to infinity) goes to (-2, -2), outside the image,
+    which is where the numpy path's bilinear lookup sends it too.
     """
-    if z == 0.0:
-        return -2.0, -2.0
-    inv_z = 1.0 / z
+    front = z != 0.0
+    inv_z = 1.0 / (z if front else 1.0)
     xn, yn = x * inv_z, y * inv_z
+    r2 = xn * xn + yn * yn
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    two_xy = 2.0 * xn * yn
+    xd = xn * radial + p1 * two_xy + p2 * (r2 + 2.0 * xn * xn)
+    yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + p2 * two_xy
+    u, w = fx * xd + skew * yd + cx, fy * yd + cy
+    return (u if front else -2.0), (w if front else -2.0)
+
+
+@nb.njit(**_SERIAL)
+def _pixel(x, y, z, K, dist, v):
+    """Camera point -> pixel (u, v) in view v; see :func:`_pixel_of`."""
+    return _pixel_of(x, y, z, K[v, 0, 0], K[v, 0, 1], K[v, 0, 2], K[v, 1, 1], K[v, 1, 2],
+                     dist[v, 0], dist[v, 1], dist[v, 2], dist[v, 3], dist[v, 4])
+
+
+@nb.njit(**_SERIAL)
+def _project(sx, sy, sz, n, K, dist, v, su, sw):
+    """Points (sx, sy, sz)[:n] in camera v's coordinates -> pixels (su, sw)[:n].
+
+    The camera's numbers are read once, before the loop: read inside it they
+    could alias the outputs, and LLVM would not vectorise the loop.
+    """
+    fx, skew, cx, fy, cy = K[v, 0, 0], K[v, 0, 1], K[v, 0, 2], K[v, 1, 1], K[v, 1, 2]
     k1, k2, p1, p2, k3 = dist[v, 0], dist[v, 1], dist[v, 2], dist[v, 3], dist[v, 4]
-    if k1 != 0.0 or k2 != 0.0 or p1 != 0.0 or p2 != 0.0 or k3 != 0.0:
-        r2 = xn * xn + yn * yn
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        two_xy = 2.0 * xn * yn
-        xd = xn * radial + p1 * two_xy + p2 * (r2 + 2.0 * xn * xn)
-        yd = yn * radial + p1 * (r2 + 2.0 * yn * yn) + p2 * two_xy
-    else:
-        xd, yd = xn, yn
-    return K[v, 0, 0] * xd + K[v, 0, 1] * yd + K[v, 0, 2], K[v, 1, 1] * yd + K[v, 1, 2]
+    for i in range(n):
+        su[i], sw[i] = _pixel_of(sx[i], sy[i], sz[i], fx, skew, cx, fy, cy, k1, k2, p1, p2, k3)
 
 
 @nb.njit(**_SERIAL)
@@ -173,13 +192,17 @@ def _bilinear(padded, view, u, v):
 
 
 @nb.njit(**_SERIAL)
-def _axis_distance2(geo, k, qu, qv):
-    """Squared pixel distance from (qu, qv) to part k's projected axis, and its squared half-width there."""
-    s = ((qu - geo[k, 0]) * geo[k, 7] + (qv - geo[k, 1]) * geo[k, 8]) * geo[k, 9]
+def _axis_distance2(a0, a1, b0, b1, inv_len2, w0, w1, qu, qv):
+    """Squared pixel distance from (qu, qv) to a projected axis, and the squared half-width there.
+
+    The axis runs from (a0, a1) to (a0 + b0, a1 + b1), with 1 / |b|² = ``inv_len2``
+    and half-widths w0, w1 at its ends.
+    """
+    s = ((qu - a0) * b0 + (qv - a1) * b1) * inv_len2
     s = min(max(s, 0.0), 1.0)
-    du = qu - (geo[k, 0] + s * geo[k, 7])
-    dv = qv - (geo[k, 1] + s * geo[k, 8])
-    width = max((1 - s) * geo[k, 4] + s * geo[k, 5], 1e-6)
+    du = qu - (a0 + s * b0)
+    dv = qv - (a1 + s * b1)
+    width = max((1 - s) * w0 + s * w1, 1e-6)
     return du * du + dv * dv, width * width
 
 
@@ -188,13 +211,15 @@ def _charge_uncovered(geo, K, pu, pv, n_q, charge, near_d2, near_w2, near_k, out
     """Add ``charge`` to ``out_n[k]`` (K,) for each coverage pixel (pu[q], pv[q]), q < n_q,
     that no part covers, k being the part nearest to it by distance / half-width.
 
-    Part by part over all pixels, without branches, so that LLVM vectorises the
-    inner loop; ``near_d2``, ``near_w2``, ``near_k`` (≥ n_q) are scratch holding
-    each pixel's nearest part so far and its squared distance and half-width.
-    Ratios are compared squared and cross-multiplied (d²/w² < d²'/w²' as
-    d² · w²' < d²' · w²), so the loop has no sqrt or division. The nearest part is
-    the first of least ratio, as numpy's argmin picks it; a pixel is covered when
-    that ratio is below 1. Parts behind the camera are never the nearest.
+    Part by part over all pixels, without branches: LLVM vectorises the loop
+    over pixels, as each part's geometry is read before it (read inside, it
+    could alias the scratch arrays). ``near_d2``, ``near_w2``, ``near_k`` (≥ n_q)
+    are scratch holding each pixel's nearest part so far and its squared
+    distance and half-width. Ratios are compared squared and cross-multiplied
+    (d²/w² < d²'/w²' as d² · w²' < d²' · w²), so the loop has no sqrt or
+    division. The nearest part is the first of least ratio, as numpy's argmin
+    picks it; a pixel is covered when that ratio is below 1. Parts behind the
+    camera are never the nearest.
     """
     for q in range(n_q):
         near_d2[q] = BIG
@@ -203,8 +228,9 @@ def _charge_uncovered(geo, K, pu, pv, n_q, charge, near_d2, near_w2, near_k, out
     for k in range(K):
         if geo[k, 6] <= 0:
             continue
+        a0, a1, b0, b1, inv_len2, w0, w1 = geo[k, 0], geo[k, 1], geo[k, 7], geo[k, 8], geo[k, 9], geo[k, 4], geo[k, 5]
         for q in range(n_q):
-            d2, w2 = _axis_distance2(geo, k, pu[q], pv[q])
+            d2, w2 = _axis_distance2(a0, a1, b0, b1, inv_len2, w0, w1, pu[q], pv[q])
             nearer = d2 * near_w2[q] < near_d2[q] * w2
             near_d2[q] = d2 if nearer else near_d2[q]
             near_w2[q] = w2 if nearer else near_w2[q]
@@ -279,8 +305,8 @@ def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof
                     e_x += e_i * col_x
                 scale = math.sqrt(e_y * e_y + (depth_ratios[k] * e_x) ** 2)
                 r0, r1 = radii[k, 0], radii[k, 1]
-                # every sample point in camera coordinates, then all projected at once (a loop
-                # LLVM vectorises), then the map lookups: edge points 2p (+ side) and 2p + 1
+                # every sample point in camera coordinates, then all projected in one
+                # vectorised loop, then the map lookups: edge points 2p (+ side) and 2p + 1
                 # (− side), then the region points
                 for p in range(Pe):
                     s = edge_s[p]
@@ -296,8 +322,7 @@ def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof
                     sx[2 * Pe + p] = cs[0] + s * ax + c * ex
                     sy[2 * Pe + p] = cs[1] + s * ay + c * ey
                     sz[2 * Pe + p] = cs[2] + s * az + c * ez
-                for i in range(2 * Pe + Pr):
-                    su[i], sw[i] = _pixel(sx[i], sy[i], sz[i], Kv, dist, v)
+                _project(sx, sy, sz, 2 * Pe + Pr, Kv, dist, v, su, sw)
                 edge_sum = 0.0
                 for i in range(2 * Pe):
                     edge_sum += (1.0 - _bilinear(edges, v, su[i], sw[i])) ** 2
