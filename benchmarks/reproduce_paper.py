@@ -598,9 +598,12 @@ def git(*args: str) -> str:
         return "unknown"
 
 
-def provenance(command: str) -> str:
+def provenance(command: str, outputs: tuple[Path, ...] = ()) -> str:
+    """The command, commit, machine and date; the commit is "with uncommitted changes" if
+    tracked files other than this run's own ``outputs`` differ from it."""
     commit = git("rev-parse", "--short", "HEAD")
-    dirty = git("status", "--porcelain", "--untracked-files=no")
+    dirty = git("status", "--porcelain", "--untracked-files=no", "--", ".",
+                *(f":(exclude){p.resolve()}" for p in outputs))
     return (f"Command: `{command}` · commit `{commit}`{' (with uncommitted changes)' if dirty else ''} · "
             f"machine: {machine()} · date {date.today().isoformat()}")
 
@@ -857,7 +860,7 @@ class Report:
             add("> **QUICK MODE (smoke test).** Only the first frames of a few sequences, "
                 f"{len(self.seeds)} seeds and fewer budgets: these numbers are far too few to support any "
                 "conclusion. Run `benchmarks/reproduce_paper.py` without `--quick` for the real tables.\n")
-        add(provenance(self.command) + ".\n")
+        add(provenance(self.command, (self.doc, self.figures)) + ".\n")
         n_distinct = len({r.result["folder"] for r in self.r.records})
         add(f"Wall time of this invocation: {wall_s / 60:.1f} min ({n_distinct} distinct runs, {self.r.tracked} of them "
             f"tracked now, the others read from the run cache; their tracking + scoring time: {tracked_s / 60:.1f} min).\n")
