@@ -267,6 +267,14 @@ def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof
     Pr = region_s.shape[0]
     Mg = K * 2 * Pe
     Nr = K * Pr
+    S = 2 * Pe + Pr
+    # every sample of a part as (s, q): the point at s along the axis, q · radius across it;
+    # edge points 2p and 2p + 1 on either side (q = ±1), then the region points
+    sample_s, sample_q = np.empty(S), np.empty(S)
+    for p in range(Pe):
+        sample_s[2 * p], sample_s[2 * p + 1] = edge_s[p], edge_s[p]
+        sample_q[2 * p], sample_q[2 * p + 1] = 1.0, -1.0
+    sample_s[2 * Pe:], sample_q[2 * Pe:] = region_s, region_q
     out = np.zeros((N, K))
     for n in nb.prange(N):
         Rg = np.empty((K, 3, 3))
@@ -274,8 +282,8 @@ def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof
         geo = np.zeros((K, 10))  # per part, in one view: a(2), b(2), w0, w1, depth, b - a (2), 1/|b - a|²
         cs = np.empty(3)
         ce = np.empty(3)
-        sx, sy, sz = np.empty(2 * Pe + Pr), np.empty(2 * Pe + Pr), np.empty(2 * Pe + Pr)  # one part's samples
-        su, sw = np.empty(2 * Pe + Pr), np.empty(2 * Pe + Pr)  # and their pixels
+        sx, sy, sz = np.empty(S), np.empty(S), np.empty(S)  # one part's sample points
+        su, sw = np.empty(S), np.empty(S)  # and their pixels
         near_d2 = np.empty(pixels_u.shape[1])  # scratch of _charge_uncovered, per coverage pixel
         near_w2 = np.empty(pixels_u.shape[1])
         near_k = np.empty(pixels_u.shape[1], dtype=np.int64)
@@ -306,28 +314,19 @@ def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof
                 scale = math.sqrt(e_y * e_y + (depth_ratios[k] * e_x) ** 2)
                 r0, r1 = radii[k, 0], radii[k, 1]
                 # every sample point in camera coordinates, then all projected in one
-                # vectorised loop, then the map lookups: edge points 2p (+ side) and 2p + 1
-                # (− side), then the region points
-                for p in range(Pe):
-                    s = edge_s[p]
-                    rad = ((1 - s) * r0 + s * r1) * scale
-                    for side in range(2):
-                        c = rad if side == 0 else -rad
-                        sx[2 * p + side] = cs[0] + s * ax + c * ex
-                        sy[2 * p + side] = cs[1] + s * ay + c * ey
-                        sz[2 * p + side] = cs[2] + s * az + c * ez
-                for p in range(Pr):
-                    s = region_s[p]
-                    c = region_q[p] * ((1 - s) * r0 + s * r1) * scale
-                    sx[2 * Pe + p] = cs[0] + s * ax + c * ex
-                    sy[2 * Pe + p] = cs[1] + s * ay + c * ey
-                    sz[2 * Pe + p] = cs[2] + s * az + c * ez
-                _project(sx, sy, sz, 2 * Pe + Pr, Kv, dist, v, su, sw)
+                # vectorised loop, then the map lookups
+                for i in range(S):
+                    t = sample_s[i]
+                    c = sample_q[i] * ((1 - t) * r0 + t * r1) * scale
+                    sx[i] = cs[0] + t * ax + c * ex
+                    sy[i] = cs[1] + t * ay + c * ey
+                    sz[i] = cs[2] + t * az + c * ez
+                _project(sx, sy, sz, S, Kv, dist, v, su, sw)
                 edge_sum = 0.0
                 for i in range(2 * Pe):
                     edge_sum += (1.0 - _bilinear(edges, v, su[i], sw[i])) ** 2
                 region_sum = 0.0
-                for i in range(2 * Pe, 2 * Pe + Pr):
+                for i in range(2 * Pe, S):
                     region_sum += (1.0 - _bilinear(regions, v, su[i], sw[i])) ** 2
                 if with_coverage:  # half widths at both ends, from the first and last edge pairs
                     geo[k, 4] = 0.5 * math.sqrt((su[1] - su[0]) ** 2 + (sw[1] - sw[0]) ** 2)
