@@ -85,6 +85,19 @@ def test_config_round_trip_repeats_the_run(seq, tmp_path):
     assert _files(a) == _files(b)
 
 
+def test_an_older_run_toml_replays_with_the_behaviour_it_ran_with(tmp_path):
+    # run.toml files from before feedback, fine rounds and exploration existed lack those keys
+    current = tmp_path / "run.toml"
+    current.write_text(TrackConfig().to_toml(Path("SEQ")), encoding="utf-8")
+    assert TrackConfig.from_toml(current)[0] == TrackConfig()  # today's files: every key is there
+    older = tmp_path / "older.toml"
+    later = ("feedback", "fine_rounds", "explore", "explore_first")
+    older.write_text("".join(line + "\n" for line in current.read_text().splitlines()
+                             if line.split(" = ")[0] not in later), encoding="utf-8")
+    config, _ = TrackConfig.from_toml(older)
+    assert (config.feedback, config.fine_rounds, config.explore, config.explore_first) == (False, 1, 0.0, False)
+
+
 def test_killed_run_keeps_partial_output_and_resumes_identically(seq, tmp_path):
     full, cut = tmp_path / "full", tmp_path / "cut"
     args = ["track", str(seq), "--coarse", "40", "--fine", "40", "--checkpoint-every", "3"]

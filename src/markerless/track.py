@@ -180,7 +180,7 @@ class TrackConfig:
         if unknown:
             raise InputError(f"unknown settings {sorted(unknown)}", path=path, field="config")
         try:
-            config = cls(**raw)
+            config = cls(**{**_BEFORE_THEY_EXISTED, **raw})
         except InputError as exc:
             message = str(exc).removeprefix(f"field {exc.field!r}: ")
             raise InputError(message, path=path, field=f"config.{exc.field}" if exc.field else "config") from None
@@ -190,6 +190,11 @@ class TrackConfig:
                              field="run.sequence")
         return config, None if seq is None else Path(seq)
 
+
+_BEFORE_THEY_EXISTED: dict[str, object] = {"feedback": False, "fine_rounds": 1, "explore": 0.0, "explore_first": False}
+"""Settings added after run.toml's first version, each with the value that behaves as the
+filter did before it existed. ``to_toml`` writes every setting, so a run.toml without one
+of these was written before it existed, and is replayed as it ran, not with today's default."""
 
 _SETTING_TYPES: dict[str, str] = {f.name: str(f.type) for f in fields(TrackConfig)}
 """Each setting's annotation as written (``"int"``, ``"float"``, ``"int | None"``, ...)."""
