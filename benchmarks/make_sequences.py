@@ -157,6 +157,24 @@ def cache_root() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "markerless"
 
 
+CODE_PATHS = ("track.py", "filters", "likelihood.py", "kernels.py", "dynamics.py", "observe.py", "foreground_kernels.py",
+              "outline.py", "body", "cameras.py", "evaluate.py", "metrics.py", "io", "data", "presets")
+"""Package files whose source is hashed into every run's key (what tracking and scoring depend on)."""
+
+
+def code_hash() -> str:
+    """SHA-256 (16 hex digits) of the package sources in :data:`CODE_PATHS`: part of every run's key."""
+    pkg = Path(markerless.__file__).parent
+    h = hashlib.sha256()
+    for rel in CODE_PATHS:
+        path = pkg / rel
+        files = sorted(p for p in path.rglob("*") if p.suffix in (".py", ".toml", ".npz")) if path.is_dir() else [path]
+        for p in files:
+            h.update(str(p.relative_to(pkg)).encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def clip_path(clip: str) -> Path:
     """The BVH file of a CMU clip in :func:`markerless.mocap.mocap_dir`."""
     folder = mocap_dir()

@@ -70,7 +70,8 @@ import cv2
 import numpy as np
 
 from _common import machine
-from make_sequences import RECIPES, Recipes, SequenceRecipe, cache_root, ensure_sequences, load_recipes, recipe_record
+from make_sequences import (RECIPES, Recipes, SequenceRecipe, cache_root, code_hash, ensure_sequences, load_recipes,
+                            recipe_record)
 from markerless.body import load_preset
 from markerless.evaluate import evaluate_run, load_track
 from markerless.filters.hpf import part_depths
@@ -84,10 +85,6 @@ from markerless.viz import BONES, PALETTE
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "results.md"
 FIGURES = REPO / "docs" / "figures"
-CODE_PATHS = ("track.py", "filters", "likelihood.py", "kernels.py", "dynamics.py", "observe.py", "foreground_kernels.py",
-              "outline.py", "body", "cameras.py", "evaluate.py", "metrics.py", "io", "data", "presets")
-"""Package files whose source is hashed into every run's key (what tracking and scoring depend on)."""
-
 PAPER_TABLE1 = {  # (coarse, fine): (precision coarse, precision coarse+fine, recall coarse, recall coarse+fine), %
     (50, 200): (62.3, 73.8, 74.1, 87.6), (300, 200): (67.1, 74.9, 79.8, 89.3), (300, 500): (67.2, 76.3, 80.2, 91.3)}
 PAPER_TABLE2 = {  # Condensation particles: (precision, recall), %  (the paper's Table 2, HumanEva-I Combo_2)
@@ -95,19 +92,6 @@ PAPER_TABLE2 = {  # Condensation particles: (precision, recall), %  (the paper's
 
 
 # =========================================================================== runs
-
-
-def code_hash() -> str:
-    """SHA-256 (16 hex digits) of the package sources in :data:`CODE_PATHS`."""
-    pkg = REPO / "src" / "markerless"
-    h = hashlib.sha256()
-    for rel in CODE_PATHS:
-        path = pkg / rel
-        files = sorted(p for p in path.rglob("*") if p.suffix in (".py", ".toml", ".npz")) if path.is_dir() else [path]
-        for p in files:
-            h.update(str(p.relative_to(pkg)).encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()[:16]
 
 
 def config_dict(config: TrackConfig) -> dict:

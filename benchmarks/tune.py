@@ -10,8 +10,9 @@ sample std over seeds of the per-seed error (the mean over all frames of all the
 sequences, as docs/results.md pools them) and the per-sequence means. The test set is
 never read, so that choices made here can be judged on it by reproduce_paper.py.
 
-Runs go to ``$MARKERLESS_CACHE/tune/<setting hash>/<sequence>_<seed>`` and are reused when
-complete. Two worker processes with one numba thread each, one run per core.
+Runs go to ``$MARKERLESS_CACHE/tune/<hash>/<sequence>_<seed>`` and are reused when complete;
+the hash covers the settings and the tracking code (``make_sequences.code_hash``), so a code
+change re-tracks. Two worker processes with one numba thread each, one run per core.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one
 
 import numpy as np  # noqa: E402
 
-from make_sequences import RECIPES, cache_root, ensure_sequences, load_recipes  # noqa: E402
+from make_sequences import RECIPES, cache_root, code_hash, ensure_sequences, load_recipes  # noqa: E402
 
 
 def run_one(job: tuple[str, dict, str, int, str]) -> tuple[str, int, np.ndarray]:
@@ -55,10 +56,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     sequences = ensure_sequences(load_recipes(RECIPES), names=None, log=lambda m: print("  " + m, file=sys.stderr))
     tuning = {n: folder for n, (recipe, folder) in sequences.items() if recipe.set == "tuning"}
+    code = code_hash()
     with ProcessPoolExecutor(args.workers) as pool:
         for text in args.settings:
             settings = {**json.loads(text), "views": args.views}
-            key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+            key = hashlib.sha256(json.dumps({**settings, "code": code}, sort_keys=True).encode()).hexdigest()[:16]
             root = cache_root() / "tune" / key
             jobs = [(n, settings, str(f), s, str(root / f"{n}_{s}")) for s in args.seeds for n, f in tuning.items()]
             errors = {(n, s): e for n, s, e in pool.map(run_one, jobs)}
