@@ -35,6 +35,18 @@ def test_rest_pose_joints(model):
     np.testing.assert_allclose(j[JI["r_ankle"]], [0, -90, -60 - 840])
 
 
+def test_a_cone_with_extent_goes_on_past_its_distal_joint(model):
+    hands = parse_preset(_edited(lambda d: d["parts"][3].__setitem__("extent", 1.6)))  # l_larm
+    k = hands.part_names.index("l_larm")
+    np.testing.assert_allclose(hands.shape_segments[k], [0, 0, -1.6 * 260])
+    np.testing.assert_allclose(hands.shape_radii[k], [38, 38 - 1.6 * 10])  # the taper goes on
+    np.testing.assert_array_equal(hands.segments, model.segments)  # the joints stay where they were
+    others = np.arange(model.K) != k
+    np.testing.assert_array_equal(hands.shape_segments[others], model.segments[others])
+    np.testing.assert_array_equal(model.shape_radii, model.radii)  # default: extent 1
+    assert hands.with_sizes(radius_scale=2.0).parts[k].extent == 1.6
+
+
 def test_hand_computed_poses(model):
     x = np.zeros(model.D)
     x[model.dof_index("root_tx")] = 100.0
@@ -211,6 +223,9 @@ BAD_PRESET_VALUES = {  # what is wrong -> (edit, field, words); each once an Att
                         "must be a finite positive number, got inf"),
     "limits with nan": (lambda d: d["parts"][1]["dofs"][0].__setitem__("limits", [float("nan"), 1.0]),
                         "parts[1].dofs[0].limits", "numbers must not be NaN"),
+    "extent below 1": (lambda d: d["parts"][3].__setitem__("extent", 0.8), "parts[3].extent", "must be >= 1"),
+    "extent tapering to a negative radius": (lambda d: d["parts"][3].__setitem__("extent", 5.0), "parts[3].extent",
+                                             "must stay positive"),
     "offset a bool": (lambda d: d["parts"][3].__setitem__("offset", [0, True, 0]), "parts[3].offset",
                       "expected a number, got True"),
 }

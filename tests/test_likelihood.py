@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
 
-from markerless.body import load_preset, part_poses, segment_endpoints
+from markerless.body import load_preset, part_poses
 from markerless.cameras import default_rig
 from markerless.likelihood import (
     EdgeRegionLikelihood,
@@ -64,7 +66,8 @@ def _bilinear_one(img, u, v):
 def _reference_parts(model, rig, state, obs, settings):
     layout = settings.layout
     R, t = part_poses(model, state[None])
-    start, end = segment_endpoints(model, R, t)
+    start = t  # each part's cone: from its proximal joint, extent times its segment
+    end = t + np.einsum("nkij,kj->nki", R, model.shape_segments)
     K = model.K
     Mg, Nr = K * 2 * len(layout.edge_s), K * len(layout.region_s)
     out = np.zeros(K)
@@ -78,7 +81,7 @@ def _reference_parts(model, rig, state, obs, settings):
             scale = np.hypot(e @ Rc[:, 1], model.depth_ratios[k] * (e @ Rc[:, 0]))
 
             def point3(s, q):
-                radius = ((1 - s) * model.radii[k, 0] + s * model.radii[k, 1]) * scale
+                radius = ((1 - s) * model.shape_radii[k, 0] + s * model.shape_radii[k, 1]) * scale
                 return a + s * (b - a) + q * radius * (cam.R.T @ e)
 
             def sample(img, X):
@@ -91,10 +94,18 @@ def _reference_parts(model, rig, state, obs, settings):
     return out
 
 
+def _with_hands(model):
+    """The model with the forearms' cones drawn on past the wrists (``extent``)."""
+    return replace(model, parts=tuple(replace(p, extent=1.6) if p.name.endswith("larm") else p for p in model.parts),
+                   _cache={})
+
+
+@pytest.mark.parametrize("hands", [False, True])
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
-def test_vectorised_equals_reference(model, rig, obs, true_state, backend):
+def test_vectorised_equals_reference(model, rig, obs, true_state, backend, hands):
     rng = np.random.default_rng(3)
     states = model.clip(true_state + rng.normal(0, 1, (4, model.D)) * np.where(model.is_rotation, 0.15, 40.0))
+    model = _with_hands(model) if hands else model
     lik = EdgeRegionLikelihood(model, rig, SETTINGS, backend=backend)
     res = lik(states, obs)
     for n in range(len(states)):
@@ -151,11 +162,13 @@ def test_silhouette_penalises_uncovered_foreground(model, rig, obs, true_state):
     assert res.parts[0, model.part_names.index("l_uarm")] > res.parts[1, model.part_names.index("l_uarm")]
 
 
+@pytest.mark.parametrize("hands", [False, True])
 @pytest.mark.parametrize("cls", [EdgeRegionLikelihood, SilhouetteLikelihood])
-def test_numba_kernel_equals_numpy_path(model, rig, obs, true_state, cls):
+def test_numba_kernel_equals_numpy_path(model, rig, obs, true_state, cls, hands):
     rng = np.random.default_rng(4)
     states = model.clip(true_state + rng.normal(0, 1, (64, model.D)) * np.where(model.is_rotation, 0.3, 80.0))
     states[0, 0] = 1e6  # far outside every view
+    model = _with_hands(model) if hands else model
     fast = cls(model, rig, LikelihoodSettings(), backend="numba")(states, obs)
     slow = cls(model, rig, LikelihoodSettings(), backend="numpy")(states, obs)
     np.testing.assert_allclose(fast.parts, slow.parts, atol=1e-9)

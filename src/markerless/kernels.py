@@ -9,7 +9,8 @@ in registers and small per-thread buffers. Particles are independent, so the
 result does not depend on the number of threads.
 
 The body model and cameras are passed as plain arrays (:func:`model_arrays`,
-:func:`rig_arrays`), so the kernels know nothing of the Python classes.
+:func:`shape_arrays`, :func:`rig_arrays`), so the kernels know nothing of the
+Python classes.
 """
 
 from __future__ import annotations
@@ -35,8 +36,8 @@ BIG = 1e30
 
 
 def model_arrays(model: BodyModel) -> tuple[np.ndarray, ...]:
-    """The body model as kernel arguments: (parents, offsets, segments, dof_kind, dof_axis,
-    dof_part, radii, depth_ratios)."""
+    """The body model's kinematics as kernel arguments: (parents, offsets, segments, dof_kind,
+    dof_axis, dof_part)."""
     return (
         np.ascontiguousarray(model.parents, dtype=np.int64),
         np.ascontiguousarray(model.offsets, dtype=np.float64),
@@ -44,9 +45,13 @@ def model_arrays(model: BodyModel) -> tuple[np.ndarray, ...]:
         np.ascontiguousarray(model.is_rotation, dtype=np.int64),
         np.ascontiguousarray(model.dof_axes, dtype=np.float64),
         np.ascontiguousarray(model.part_of_dof, dtype=np.int64),
-        np.ascontiguousarray(model.radii, dtype=np.float64),
-        np.ascontiguousarray(model.depth_ratios, dtype=np.float64),
     )
+
+
+def shape_arrays(model: BodyModel) -> tuple[np.ndarray, ...]:
+    """The body model's cones as kernel arguments: (shape_segments, shape_radii, depth_ratios)."""
+    return tuple(np.ascontiguousarray(a, dtype=np.float64)
+                 for a in (model.shape_segments, model.shape_radii, model.depth_ratios))
 
 
 def rig_arrays(rig: Rig) -> tuple[np.ndarray, ...]:
@@ -248,11 +253,12 @@ def pad_maps(maps: np.ndarray) -> np.ndarray:
 
 
 @nb.njit(**_PARALLEL)
-def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof_part, radii, depth_ratios,
+def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, segments, radii, depth_ratios,
                      Rv, tv, Kv, dist, edge_s, region_s, region_q, edges, regions, sigma_g, sigma_r,
                      pixels_u, pixels_v, n_pixels, sigma_m, with_coverage):
     """Per-part log-likelihood (N, K) of eq. (3), plus the coverage term when ``with_coverage``.
 
+    ``segments``, ``radii`` and ``depth_ratios`` are the parts' cones (:func:`shape_arrays`);
     ``edges`` and ``regions`` are the maps with a zero border (:func:`pad_maps`);
     ``pixels_u``, ``pixels_v`` (V, Q) the coverage pixels' coordinates, of which
     the first ``n_pixels[v]`` are used in view v.
@@ -347,7 +353,7 @@ def likelihood_parts(states, parents, offsets, segments, dof_kind, dof_axis, dof
 
 def joint_positions_fast(model: BodyModel, states: np.ndarray) -> np.ndarray:
     """The numba twin of :func:`markerless.body.joint_positions`. states (N, D) -> (N, J, 3) mm."""
-    parents, offsets, segments, dof_kind, dof_axis, dof_part, _, _ = model_arrays(model)
+    parents, offsets, segments, dof_kind, dof_axis, dof_part = model_arrays(model)
     return joint_positions(
         np.ascontiguousarray(states, dtype=np.float64), parents, offsets, segments, dof_kind, dof_axis, dof_part,
         np.asarray(model.joint_parts, dtype=np.int64), np.asarray(model.joint_at_tip, dtype=np.bool_),

@@ -197,7 +197,9 @@ class EdgeRegionLikelihood:
         if backend == "numba":
             from markerless import kernels
 
-            self._model_arrays, self._rig_arrays = kernels.model_arrays(model), kernels.rig_arrays(rig)
+            parents, offsets, _, dof_kind, dof_axis, dof_part = kernels.model_arrays(model)
+            self._model_arrays = (parents, offsets, dof_kind, dof_axis, dof_part, *kernels.shape_arrays(model))
+            self._rig_arrays = kernels.rig_arrays(rig)
 
     def _terms(self, states: np.ndarray, obs: Observation) -> np.ndarray:
         if self.backend == "numba":

@@ -1,7 +1,9 @@
 """The projected outline of the body: sample points and silhouettes of the cones.
 
 Each body part is a truncated cone from ``start`` to ``end`` with radius
-r(s) = (1 − s) r0 + s r1 at fraction s of its length. Seen from a camera, its
+r(s) = (1 − s) r0 + s r1 at fraction s of its length (the model's
+``shape_segments`` and ``shape_radii``: a forearm's cone goes on past the wrist
+and carries the hand). Seen from a camera, its
 outline is bounded by two *contour lines*: the points
 
     X(s, ±1) = start + s (end − start) ± r_e(s) e,     e = unit(u × v)
@@ -29,7 +31,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from markerless.body import BodyModel, part_poses, segment_endpoints
+from markerless.body import BodyModel, part_poses
 from markerless.cameras import Rig, camera_to_pixels
 
 
@@ -115,7 +117,8 @@ def project_parts(model: BodyModel, states: np.ndarray, rig: Rig, layout: Sample
     states (N, D) -> :class:`ProjectedParts` with arrays (V, N, K, ...).
     """
     R, t = part_poses(model, states)  # (N, K, 3, 3), (N, K, 3)
-    start, end = segment_endpoints(model, R, t)
+    start = t
+    end = t + np.einsum("nkij,kj->nki", R, model.shape_segments)
     # World -> camera for every view: X_c = R_v X + t_v.   (V, N, K, 3)
     Rv, tv = rig.R, rig.t
     cs = np.einsum("vij,nkj->vnki", Rv, start) + tv[:, None, None, :]
@@ -125,7 +128,7 @@ def project_parts(model: BodyModel, states: np.ndarray, rig: Rig, layout: Sample
     mid = 0.5 * (cs + ce)
     e = np.cross(axis, mid)  # ⟂ axis and viewing ray
     e /= np.maximum(np.linalg.norm(e, axis=-1, keepdims=True), 1e-9)
-    r0, r1 = model.radii[:, 0, None], model.radii[:, 1, None]  # (K, 1)
+    r0, r1 = model.shape_radii[:, 0, None], model.shape_radii[:, 1, None]  # (K, 1)
 
     def along(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Axis points (V, N, K, S, 3) and cross-section radii (V, N, K, S) at fractions s (S,)."""

@@ -58,6 +58,7 @@ class Part:
     depth_ratio: float
     dofs: tuple[Dof, ...]
     mirror: int = -1
+    extent: float = 1.0  # the cone's length over the segment's (> 1: drawn past the distal joint)
 
 
 @dataclass(frozen=True)
@@ -172,6 +173,21 @@ class BodyModel:
     def radii(self) -> np.ndarray:
         """(K, 2) cone radius at the proximal and distal end, mm."""
         return self._array("radii", lambda: [p.radius for p in self.parts])
+
+    @property
+    def shape_segments(self) -> np.ndarray:
+        """(K, 3) each part's cone, proximal to distal end, in its own frame, mm.
+
+        The cone is ``extent`` times the segment: a forearm whose cone goes on past the
+        wrist carries the hand, which has no joint of its own.
+        """
+        return self._array("shape_segments", lambda: [np.asarray(p.axis) * p.length * p.extent for p in self.parts])
+
+    @property
+    def shape_radii(self) -> np.ndarray:
+        """(K, 2) radius at the two ends of each part's cone, mm: ``radius`` tapered on to ``extent``."""
+        return self._array("shape_radii", lambda: [(p.radius[0], p.radius[0] + p.extent * (p.radius[1] - p.radius[0]))
+                                                   for p in self.parts])
 
     @property
     def depth_ratios(self) -> np.ndarray:
@@ -339,6 +355,10 @@ def _parse_part(raw, k: int, index: dict[str, int], path) -> Part:
     radius = _floats(raw.get("radius"), 2, f"{where}.radius", path)
     if min(radius) <= 0:
         raise InputError("must be [proximal, distal] positive radii in mm", path=path, field=f"{where}.radius")
+    extent = _positive(raw.get("extent", 1.0), f"{where}.extent", path, "a finite positive number")
+    if extent < 1.0 or radius[0] + extent * (radius[1] - radius[0]) <= 0:
+        raise InputError("must be >= 1, and the cone's radius, tapered on to it, must stay positive",
+                         path=path, field=f"{where}.extent")
     mirror = _text(raw.get("mirror", ""), f"{where}.mirror", path)
     if mirror and mirror not in index:
         raise InputError(f"mirror part {mirror!r} must be listed before {name!r}", path=path, field=f"{where}.mirror")
@@ -355,6 +375,7 @@ def _parse_part(raw, k: int, index: dict[str, int], path) -> Part:
         depth_ratio=_positive(raw.get("depth_ratio", 1.0), f"{where}.depth_ratio", path, "a finite positive number"),
         dofs=tuple(_parse_dof(d, f"{where}.dofs[{i}]", path) for i, d in enumerate(raw_dofs)),
         mirror=index[mirror] if mirror else -1,
+        extent=extent,
     )
 
 
