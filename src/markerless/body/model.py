@@ -185,8 +185,9 @@ class BodyModel:
 
     @property
     def shape_radii(self) -> np.ndarray:
-        """(K, 2) radius at the two ends of each part's cone, mm: ``radius`` tapered on to ``extent``."""
-        return self._array("shape_radii", lambda: [(p.radius[0], p.radius[0] + p.extent * (p.radius[1] - p.radius[0]))
+        """(K, 2) radius at the two ends of each part's cone, mm: ``radius`` tapered on to ``extent``,
+        r(e) = (1 − e) r0 + e r1 (exactly ``radius`` where e = 1)."""
+        return self._array("shape_radii", lambda: [(p.radius[0], (1 - p.extent) * p.radius[0] + p.extent * p.radius[1])
                                                    for p in self.parts])
 
     @property
@@ -356,7 +357,7 @@ def _parse_part(raw, k: int, index: dict[str, int], path) -> Part:
     if min(radius) <= 0:
         raise InputError("must be [proximal, distal] positive radii in mm", path=path, field=f"{where}.radius")
     extent = _positive(raw.get("extent", 1.0), f"{where}.extent", path, "a finite positive number")
-    if extent < 1.0 or radius[0] + extent * (radius[1] - radius[0]) <= 0:
+    if extent < 1.0 or (1 - extent) * radius[0] + extent * radius[1] <= 0:
         raise InputError("must be >= 1, and the cone's radius, tapered on to it, must stay positive",
                          path=path, field=f"{where}.extent")
     mirror = _text(raw.get("mirror", ""), f"{where}.mirror", path)
