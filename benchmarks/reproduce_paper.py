@@ -73,13 +73,15 @@ from _common import machine
 from make_sequences import (RECIPES, Recipes, SequenceRecipe, cache_root, code_hash, ensure_sequences, load_recipes,
                             recipe_record)
 from markerless.body import load_preset
+from markerless.body.fit import fit_poses
 from markerless.evaluate import evaluate_run, load_track
 from markerless.filters.hpf import part_depths
 from markerless.io.joints_csv import read_joints_csv
 from markerless.io.sequence import open_sequence
-from markerless.metrics import Spread, depth_split, pooled, spread
-from markerless.outline import OUTLINE_LAYOUT, outline_polygons, project_parts
-from markerless.track import TrackConfig, subject_from_arrays, track_sequence
+from markerless.metrics import Spread, depth_split, pooled, silhouette_overlap, spread
+from markerless.observe import ObserveParams, iter_observations
+from markerless.outline import OUTLINE_LAYOUT, outline_polygons, project_parts, render_silhouettes
+from markerless.track import TrackConfig, initial_subject, subject_from_arrays, track_sequence
 from markerless.viz import BONES, PALETTE
 
 REPO = Path(__file__).resolve().parents[1]
@@ -307,6 +309,29 @@ def depth_errors(run: str, sequence: str, camera: str) -> tuple[float, float]:
     centre = open_sequence(sequence).rig.subset([camera])[0].center
     depth, lateral = depth_split(estimate, truth[: len(estimate)], centre)
     return float(depth.mean()), float(lateral.mean())
+
+
+def true_pose_overlap(folder: Path, views: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Silhouette precision and recall of the tracker's model *at the true pose*, per frame.
+
+    The subject is fitted as ``markerless track`` fits it (from ``init_joints.csv``), posed by
+    least squares on each frame's ground-truth joints (:func:`fit_poses`), rendered and compared
+    with the observed masks as ``markerless evaluate`` does: what the precision and recall
+    columns would read for a perfect tracker. views: camera names ([] = all). -> (F,), (F,)
+    means over views.
+    """
+    sequence = open_sequence(folder)
+    views = views or list(sequence.camera_names)
+    rig = sequence.rig.subset(views)
+    model, _, _ = initial_subject(load_preset("default"), sequence)
+    frames, truth = read_joints_csv(sequence.groundtruth_path)
+    states = dict(zip(frames.tolist(), fit_poses(model, truth)))
+    precision, recall = [], []
+    for f, obs in iter_observations(sequence, ObserveParams(), views):
+        p, r = silhouette_overlap(render_silhouettes(model, states[f], rig), obs.masks)
+        precision.append(p.mean())
+        recall.append(r.mean())
+    return np.array(precision), np.array(recall)
 
 
 def compare(a: Spread, b: Spread, lower_is_better: bool) -> str:
@@ -602,6 +627,7 @@ class Report:
         self.names = list(runner.sequences)
         self.sets = {s: [n for n, (rec, _) in runner.sequences.items() if rec.set == s] for s in ("test", "tuning")}
         self.findings: list[str] = []
+        self._true_pose: dict[tuple[str, tuple[str, ...]], tuple[float, float]] = {}
 
     # ------------------------------------------------------------------ helpers
     def frames(self, names: list[str]) -> int:
@@ -615,6 +641,24 @@ class Report:
 
     def cell(self, metric: str | Callable[[Record], float | None], names: list[str], **where) -> Spread:
         return seed_spread(self.r.select(**where), metric, names, self.seeds)
+
+    def true_pose(self, set_name: str, views: tuple[str, ...]) -> tuple[float, float]:
+        """(precision, recall) of the model at the true pose over the set's frames (:func:`true_pose_overlap`)."""
+        key = (set_name, views)
+        if key not in self._true_pose:
+            per_sequence = [true_pose_overlap(self.r.sequences[n][1], list(views)) for n in self.sets[set_name]]
+            self._true_pose[key] = tuple(float(np.concatenate(a).mean()) for a in zip(*per_sequence))
+        return self._true_pose[key]
+
+    def true_pose_text(self, set_name: str) -> str:
+        (p1, r1), (p4, r4) = self.true_pose(set_name, (self.plan["paper"]["view"],)), self.true_pose(set_name, ())
+        return (f"For scale: the tracker's model *at the true pose* (the subject fitted as `markerless track` fits it, "
+                f"posed on each frame's ground-truth joints by least squares) reaches precision {100 * p1:.1f} % and "
+                f"recall {100 * r1:.1f} % in camera {self.plan['paper']['view']} ({100 * p4:.1f} % and {100 * r4:.1f} % "
+                "over 4 views) on these frames: no tracker with this body model can score much above that. Recall is "
+                "bounded by what the model does not draw (hands, feet, neck, the pelvis below the hips, hair, "
+                "clothes wider than the cones) and by the masks' noise, which matters most at the outline of thin "
+                "limbs a few pixels wide.\n")
 
     # ------------------------------------------------------------------ paper
     def table1(self, set_name: str) -> str:
@@ -666,6 +710,9 @@ class Report:
             a2, b2 = self.cell("coarse_precision", names, **w), self.cell("precision", names, **w)
             self.findings.append(f"Table 1, HPF {c}+{f}: the fine level changes precision {a2.mean:.3f} → {b2.mean:.3f} and "
                                  f"recall {a.mean:.3f} → {b.mean:.3f} (the paper: precision and recall both rise by 7-14 points).")
+        p1, r1 = self.true_pose("test", (p["view"],))
+        self.findings.append(f"Tables 1-2, the model at the true pose (test set, camera {p['view']}): precision {p1:.3f}, recall "
+                             f"{r1:.3f}, the ceiling of those columns for this body model and these masks.")
 
     def figure4(self) -> tuple[str, str]:
         p = self.plan["paper"]
@@ -877,6 +924,7 @@ class Report:
         add("### Table 1: coarse estimate against coarse + fine\n")
         add(f"{self.scope('test', ', camera C1')}.\n")
         add(self.table1("test") + "\n")
+        add(self.true_pose_text("test"))
         if tune:
             add(f"Tuning set ({self.scope('tuning', ', camera C1')}):\n")
             add(self.table1("tuning") + "\n")
