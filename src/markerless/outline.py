@@ -2,8 +2,9 @@
 
 Each body part is a truncated cone from ``start`` to ``end`` with radius
 r(s) = (1 − s) r0 + s r1 at fraction s of its length (the model's
-``shape_segments`` and ``shape_radii``: a forearm's cone goes on past the wrist
-and carries the hand). Seen from a camera, its
+``shape_segments`` and ``shape_radii``: a part whose preset sets ``extent`` > 1
+goes on past its distal joint, e.g. a forearm carrying a hand). Seen from a
+camera, its
 outline is bounded by two *contour lines*: the points
 
     X(s, ±1) = start + s (end − start) ± r_e(s) e,     e = unit(u × v)
