@@ -47,6 +47,30 @@ def test_a_cone_with_extent_goes_on_past_its_distal_joint(model):
     assert hands.with_sizes(radius_scale=2.0).parts[k].extent == 1.6
 
 
+def test_a_cone_with_base_begins_before_its_proximal_joint(model):
+    hips = parse_preset(_edited(lambda d: d["parts"][0].__setitem__("base", 0.25)))  # torso: 520 mm, r 145 -> 160
+    np.testing.assert_allclose(hips.shape_starts[0], [0, 0, -130])
+    np.testing.assert_allclose(hips.shape_segments[0], [0, 0, 650])  # from 130 mm below the pelvis to the neck
+    np.testing.assert_allclose(hips.shape_radii[0], [145 - 0.25 * 15, 160])
+    np.testing.assert_array_equal(hips.segments, model.segments)  # the joints stay where they were
+    np.testing.assert_array_equal(model.shape_starts, np.zeros((model.K, 3)))  # default: base 0
+
+
+def test_a_foot_without_degrees_of_freedom_rides_on_the_shin(model):
+    foot = {"name": "l_foot", "parent": "l_shin", "offset": "tip", "axis": [1.0, 0.0, 0.0], "length": 200.0,
+            "radius": [45.0, 35.0], "base": 0.3, "dofs": []}
+    feet = parse_preset(_edited(lambda d: d["parts"].append(foot)))
+    assert (feet.K, feet.D) == (model.K + 1, model.D)
+    rng = np.random.default_rng(0)
+    states = model.clip(rng.normal(0, 0.5, (5, model.D)))
+    np.testing.assert_allclose(joint_positions(feet, states), joint_positions(model, states))  # no joint moves
+    R, t = part_poses(feet, states)
+    k, shin = feet.part_names.index("l_foot"), feet.part_names.index("l_shin")
+    np.testing.assert_allclose(R[:, k], R[:, shin])  # turns with the shin
+    np.testing.assert_allclose(t[:, k], joint_positions(model, states)[:, JI["l_ankle"]])  # from the ankle
+    np.testing.assert_allclose(feet.shape_starts[k], [-60, 0, 0])  # the heel behind it
+
+
 def test_hand_computed_poses(model):
     x = np.zeros(model.D)
     x[model.dof_index("root_tx")] = 100.0
@@ -226,6 +250,9 @@ BAD_PRESET_VALUES = {  # what is wrong -> (edit, field, words); each once an Att
     "extent below 1": (lambda d: d["parts"][3].__setitem__("extent", 0.8), "parts[3].extent", "must be >= 1"),
     "extent tapering to a negative radius": (lambda d: d["parts"][3].__setitem__("extent", 5.0), "parts[3].extent",
                                              "must stay positive"),
+    "base below 0": (lambda d: d["parts"][0].__setitem__("base", -0.1), "parts[0].base", "must be a finite number >= 0"),
+    "base tapering to a negative radius": (lambda d: d["parts"][0].__setitem__("base", 10.0), "parts[0].base",
+                                           "must stay positive"),
     "offset a bool": (lambda d: d["parts"][3].__setitem__("offset", [0, True, 0]), "parts[3].offset",
                       "expected a number, got True"),
 }

@@ -66,8 +66,8 @@ def _bilinear_one(img, u, v):
 def _reference_parts(model, rig, state, obs, settings):
     layout = settings.layout
     R, t = part_poses(model, state[None])
-    start = t  # each part's cone: from its proximal joint, extent times its segment
-    end = t + np.einsum("nkij,kj->nki", R, model.shape_segments)
+    start = t + np.einsum("nkij,kj->nki", R, model.shape_starts)  # each part's cone: base before its
+    end = start + np.einsum("nkij,kj->nki", R, model.shape_segments)  # proximal joint to extent past it
     K = model.K
     Mg, Nr = K * 2 * len(layout.edge_s), K * len(layout.region_s)
     out = np.zeros(K)
@@ -94,18 +94,19 @@ def _reference_parts(model, rig, state, obs, settings):
     return out
 
 
-def _with_hands(model):
-    """The model with the forearms' cones drawn on past the wrists (``extent``)."""
-    return replace(model, parts=tuple(replace(p, extent=1.6) if p.name.endswith("larm") else p for p in model.parts),
-                   _cache={})
+def _with_longer_cones(model):
+    """The model with the forearms' cones drawn on past the wrists (``extent``) and the torso's
+    begun below the pelvis joint (``base``)."""
+    longer = {"l_larm": {"extent": 1.6}, "r_larm": {"extent": 1.6}, "torso": {"base": 0.4}}
+    return replace(model, parts=tuple(replace(p, **longer.get(p.name, {})) for p in model.parts), _cache={})
 
 
-@pytest.mark.parametrize("hands", [False, True])
+@pytest.mark.parametrize("longer", [False, True])
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
-def test_vectorised_equals_reference(model, rig, obs, true_state, backend, hands):
+def test_vectorised_equals_reference(model, rig, obs, true_state, backend, longer):
     rng = np.random.default_rng(3)
     states = model.clip(true_state + rng.normal(0, 1, (4, model.D)) * np.where(model.is_rotation, 0.15, 40.0))
-    model = _with_hands(model) if hands else model
+    model = _with_longer_cones(model) if longer else model
     lik = EdgeRegionLikelihood(model, rig, SETTINGS, backend=backend)
     res = lik(states, obs)
     for n in range(len(states)):
@@ -162,13 +163,13 @@ def test_silhouette_penalises_uncovered_foreground(model, rig, obs, true_state):
     assert res.parts[0, model.part_names.index("l_uarm")] > res.parts[1, model.part_names.index("l_uarm")]
 
 
-@pytest.mark.parametrize("hands", [False, True])
+@pytest.mark.parametrize("longer", [False, True])
 @pytest.mark.parametrize("cls", [EdgeRegionLikelihood, SilhouetteLikelihood])
-def test_numba_kernel_equals_numpy_path(model, rig, obs, true_state, cls, hands):
+def test_numba_kernel_equals_numpy_path(model, rig, obs, true_state, cls, longer):
     rng = np.random.default_rng(4)
     states = model.clip(true_state + rng.normal(0, 1, (64, model.D)) * np.where(model.is_rotation, 0.3, 80.0))
     states[0, 0] = 1e6  # far outside every view
-    model = _with_hands(model) if hands else model
+    model = _with_longer_cones(model) if longer else model
     fast = cls(model, rig, LikelihoodSettings(), backend="numba")(states, obs)
     slow = cls(model, rig, LikelihoodSettings(), backend="numpy")(states, obs)
     np.testing.assert_allclose(fast.parts, slow.parts, atol=1e-9)

@@ -49,9 +49,9 @@ def model_arrays(model: BodyModel) -> tuple[np.ndarray, ...]:
 
 
 def shape_arrays(model: BodyModel) -> tuple[np.ndarray, ...]:
-    """The body model's cones as kernel arguments: (shape_segments, shape_radii, depth_ratios)."""
+    """The body model's cones as kernel arguments: (shape_starts, shape_segments, shape_radii, depth_ratios)."""
     return tuple(np.ascontiguousarray(a, dtype=np.float64)
-                 for a in (model.shape_segments, model.shape_radii, model.depth_ratios))
+                 for a in (model.shape_starts, model.shape_segments, model.shape_radii, model.depth_ratios))
 
 
 def rig_arrays(rig: Rig) -> tuple[np.ndarray, ...]:
@@ -253,12 +253,12 @@ def pad_maps(maps: np.ndarray) -> np.ndarray:
 
 
 @nb.njit(**_PARALLEL)
-def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, segments, radii, depth_ratios,
+def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, starts, segments, radii, depth_ratios,
                      Rv, tv, Kv, dist, edge_s, region_s, region_q, edges, regions, sigma_g, sigma_r,
                      pixels_u, pixels_v, n_pixels, sigma_m, with_coverage):
     """Per-part log-likelihood (N, K) of eq. (3), plus the coverage term when ``with_coverage``.
 
-    ``segments``, ``radii`` and ``depth_ratios`` are the parts' cones (:func:`shape_arrays`);
+    ``starts``, ``segments``, ``radii`` and ``depth_ratios`` are the parts' cones (:func:`shape_arrays`);
     ``edges`` and ``regions`` are the maps with a zero border (:func:`pad_maps`);
     ``pixels_u``, ``pixels_v`` (V, Q) the coverage pixels' coordinates, of which
     the first ``n_pixels[v]`` are used in view v.
@@ -288,12 +288,16 @@ def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, seg
         geo = np.zeros((K, 10))  # per part, in one view: a(2), b(2), w0, w1, depth, b - a (2), 1/|b - a|²
         cs = np.empty(3)
         ce = np.empty(3)
+        c0 = np.empty((K, 3))  # where each part's cone begins, world
         sx, sy, sz = np.empty(S), np.empty(S), np.empty(S)  # one part's sample points
         su, sw = np.empty(S), np.empty(S)  # and their pixels
         near_d2 = np.empty(pixels_u.shape[1])  # scratch of _charge_uncovered, per coverage pixel
         near_w2 = np.empty(pixels_u.shape[1])
         near_k = np.empty(pixels_u.shape[1], dtype=np.int64)
         _fk_one(states[n], parents, offsets, dof_kind, dof_axis, dof_part, Rg, tg)
+        for k in range(K):
+            for j in range(3):
+                c0[k, j] = tg[k, j] + Rg[k, j, 0] * starts[k, 0] + Rg[k, j, 1] * starts[k, 1] + Rg[k, j, 2] * starts[k, 2]
         for v in range(V):
             for k in range(K):
                 # axis ends in camera coordinates
@@ -301,8 +305,8 @@ def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, seg
                     cs[i] = tv[v, i]
                     ce[i] = tv[v, i]
                     for j in range(3):
-                        cs[i] += Rv[v, i, j] * tg[k, j]
-                        ce[i] += Rv[v, i, j] * (tg[k, j] + Rg[k, j, 0] * segments[k, 0] + Rg[k, j, 1] * segments[k, 1] + Rg[k, j, 2] * segments[k, 2])
+                        cs[i] += Rv[v, i, j] * c0[k, j]
+                        ce[i] += Rv[v, i, j] * (c0[k, j] + Rg[k, j, 0] * segments[k, 0] + Rg[k, j, 1] * segments[k, 1] + Rg[k, j, 2] * segments[k, 2])
                 ax, ay, az = ce[0] - cs[0], ce[1] - cs[1], ce[2] - cs[2]
                 mx, my, mz = 0.5 * (cs[0] + ce[0]), 0.5 * (cs[1] + ce[1]), 0.5 * (cs[2] + ce[2])
                 ex, ey, ez = ay * mz - az * my, az * mx - ax * mz, ax * my - ay * mx  # e = axis × ray

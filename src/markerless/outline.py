@@ -2,10 +2,10 @@
 
 Each body part is a truncated cone from ``start`` to ``end`` with radius
 r(s) = (1 − s) r0 + s r1 at fraction s of its length (the model's
-``shape_segments`` and ``shape_radii``: a part whose preset sets ``extent`` > 1
-goes on past its distal joint, e.g. a forearm carrying a hand). Seen from a
-camera, its
-outline is bounded by two *contour lines*: the points
+``shape_starts``, ``shape_segments`` and ``shape_radii``: a part whose preset
+sets ``extent`` > 1 goes on past its distal joint, e.g. a forearm carrying a
+hand, and one that sets ``base`` > 0 begins before its proximal joint, e.g. a
+torso that covers the hips). Seen from a camera, its outline is bounded by two *contour lines*: the points
 
     X(s, ±1) = start + s (end − start) ± r_e(s) e,     e = unit(u × v)
 
@@ -118,8 +118,8 @@ def project_parts(model: BodyModel, states: np.ndarray, rig: Rig, layout: Sample
     states (N, D) -> :class:`ProjectedParts` with arrays (V, N, K, ...).
     """
     R, t = part_poses(model, states)  # (N, K, 3, 3), (N, K, 3)
-    start = t
-    end = t + np.einsum("nkij,kj->nki", R, model.shape_segments)
+    start = t + np.einsum("nkij,kj->nki", R, model.shape_starts)  # (N, K, 3) each cone's two ends
+    end = start + np.einsum("nkij,kj->nki", R, model.shape_segments)
     # World -> camera for every view: X_c = R_v X + t_v.   (V, N, K, 3)
     Rv, tv = rig.R, rig.t
     cs = np.einsum("vij,nkj->vnki", Rv, start) + tv[:, None, None, :]

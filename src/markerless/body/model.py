@@ -58,7 +58,8 @@ class Part:
     depth_ratio: float
     dofs: tuple[Dof, ...]
     mirror: int = -1
-    extent: float = 1.0  # the cone's length over the segment's (> 1: drawn past the distal joint)
+    extent: float = 1.0  # where the cone ends, in segment lengths from the proximal joint (> 1: past the distal one)
+    base: float = 0.0  # where it begins, in segment lengths before the proximal joint (> 0: below it)
 
 
 @dataclass(frozen=True)
@@ -175,19 +176,29 @@ class BodyModel:
         return self._array("radii", lambda: [p.radius for p in self.parts])
 
     @property
-    def shape_segments(self) -> np.ndarray:
-        """(K, 3) each part's cone, proximal to distal end, in its own frame, mm.
+    def shape_starts(self) -> np.ndarray:
+        """(K, 3) where each part's cone begins, in its own frame, mm: ``base`` segment
+        lengths before the proximal joint (the origin, where ``base`` = 0). A torso whose
+        cone begins below the pelvis joint covers the hips' region, which has no part."""
+        return self._array("shape_starts", lambda: [-np.asarray(p.axis) * p.length * p.base for p in self.parts])
 
-        The cone is ``extent`` times the segment: a forearm whose cone goes on past the
-        wrist carries the hand, which has no joint of its own.
+    @property
+    def shape_segments(self) -> np.ndarray:
+        """(K, 3) each part's cone, from its start to its end, in its own frame, mm.
+
+        The cone runs from ``−base`` to ``extent`` segment lengths along the segment:
+        a forearm whose cone goes on past the wrist carries the hand, which has no
+        joint of its own.
         """
-        return self._array("shape_segments", lambda: [np.asarray(p.axis) * p.length * p.extent for p in self.parts])
+        return self._array("shape_segments",
+                           lambda: [np.asarray(p.axis) * p.length * (p.base + p.extent) for p in self.parts])
 
     @property
     def shape_radii(self) -> np.ndarray:
-        """(K, 2) radius at the two ends of each part's cone, mm: ``radius`` tapered on to ``extent``,
-        r(e) = (1 − e) r0 + e r1 (exactly ``radius`` where e = 1)."""
-        return self._array("shape_radii", lambda: [(p.radius[0], (1 - p.extent) * p.radius[0] + p.extent * p.radius[1])
+        """(K, 2) radius at the two ends of each part's cone, mm: ``radius`` tapered on to
+        both ends, r(e) = (1 − e) r0 + e r1 at e = −base and e = extent (exactly
+        ``radius`` where base = 0 and extent = 1)."""
+        return self._array("shape_radii", lambda: [(_taper(p.radius, -p.base), _taper(p.radius, p.extent))
                                                    for p in self.parts])
 
     @property
@@ -238,6 +249,11 @@ class BodyModel:
 
         j = joint_positions(self, self.rest_state()[None])[0]
         return float(j[:, 2].max() - j[:, 2].min())
+
+
+def _taper(radius: tuple[float, float], e: float) -> float:
+    """The radius ``e`` segment lengths from the proximal joint, r(e) = (1 − e) r0 + e r1."""
+    return (1 - e) * radius[0] + e * radius[1]
 
 
 def _table(value, where: str, path) -> dict:
@@ -360,6 +376,10 @@ def _parse_part(raw, k: int, index: dict[str, int], path) -> Part:
     if extent < 1.0 or (1 - extent) * radius[0] + extent * radius[1] <= 0:
         raise InputError("must be >= 1, and the cone's radius, tapered on to it, must stay positive",
                          path=path, field=f"{where}.extent")
+    base = _number(raw.get("base", 0.0), f"{where}.base", path)
+    if not (math.isfinite(base) and base >= 0) or _taper(radius, -base) <= 0:
+        raise InputError("must be a finite number >= 0, and the cone's radius, tapered on to it, must stay "
+                         "positive", path=path, field=f"{where}.base")
     mirror = _text(raw.get("mirror", ""), f"{where}.mirror", path)
     if mirror and mirror not in index:
         raise InputError(f"mirror part {mirror!r} must be listed before {name!r}", path=path, field=f"{where}.mirror")
@@ -377,6 +397,7 @@ def _parse_part(raw, k: int, index: dict[str, int], path) -> Part:
         dofs=tuple(_parse_dof(d, f"{where}.dofs[{i}]", path) for i, d in enumerate(raw_dofs)),
         mirror=index[mirror] if mirror else -1,
         extent=extent,
+        base=base,
     )
 
 
