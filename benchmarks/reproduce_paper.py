@@ -75,7 +75,7 @@ from make_sequences import (RECIPES, Recipes, SequenceRecipe, cache_root, code_h
 from markerless.body import load_preset
 from markerless.body.fit import fit_poses
 from markerless.evaluate import evaluate_run, load_track
-from markerless.filters.hpf import part_depths
+from markerless.filters.hpf import aggregation_depths
 from markerless.io.joints_csv import read_joints_csv
 from markerless.io.sequence import open_sequence
 from markerless.metrics import Spread, depth_split, pooled, silhouette_overlap, spread
@@ -204,7 +204,7 @@ class Runner:
 
 def tree_passes() -> int:
     """Fine-particle batches the "tree" aggregation scores (1 + the default model's tree depth)."""
-    return 1 + int(part_depths(load_preset("default").parents).max())
+    return 1 + int(aggregation_depths(load_preset("default")).max())
 
 
 PAPER_RULES = {"aggregation": "paper", "explore": 0.0, "feedback": False, "fine_rounds": 1, "fine_scale": 1.0, "A": 0.2}

@@ -127,6 +127,8 @@ DEFAULT_BVH_NAMES: dict[str, str] = {
     "l_shin": "LeftLeg",
     "r_thigh": "RightUpLeg",
     "r_shin": "RightLeg",
+    "l_foot": "LeftFoot",
+    "r_foot": "RightFoot",
 }
 """BVH joint name of each part of the default body model (the CMU/Mixamo names that
 retargeting tools recognise); parts of other models keep their own names."""

@@ -215,6 +215,22 @@ class BodyModel:
         """Enforce the joint limits by clipping. states (..., D) -> (..., D)."""
         return np.clip(states, self.lower, self.upper)
 
+    def articulated(self) -> BodyModel:
+        """The model without its shape-only parts: those with no degree of freedom, no
+        evaluation joint and no child (the default model's feet, which ride on the shins).
+
+        The synthetic renderer draws its person from this model and gives it feet,
+        hands, a skull and hips of its own, which differ from the tracker's cones
+        (DESIGN.md §7: no inverse crime). The states are the same (same D).
+        """
+        keep = [k for k, p in enumerate(self.parts) if p.dofs or k in self.joint_parts or k in self.parents]
+        if len(keep) == self.K:
+            return self
+        index = {k: i for i, k in enumerate(keep)} | {-1: -1}
+        parts = tuple(replace(self.parts[k], parent=index[self.parts[k].parent], mirror=index.get(self.parts[k].mirror, -1))
+                      for k in keep)
+        return replace(self, parts=parts, joint_parts=tuple(index[k] for k in self.joint_parts), _cache={})
+
     def with_sizes(
         self,
         lengths: np.ndarray | None = None,

@@ -59,8 +59,8 @@ weights π(t) carry over to the next frame; the fine particles do not.
 
 Cost per frame: ``n_unique`` (≤ N distinct coarse states) + M + 1
 evaluations, plus ``M · (tree depth)`` with ``"tree"`` (the default model's
-tree has depths 0-2: +1000); ``"greedy"`` replaces the final 1 by at most
-K + depths (13 with the default model).
+parts with degrees of freedom have depths 0-2: +1000); ``"greedy"`` replaces
+the final 1 by at most (those parts) + depths (13 with the default model).
 
 References
 ----------
@@ -106,6 +106,7 @@ __all__ = [
     "HPFSettings",
     "HierarchicalParticleFilter",
     "aggregate_paper",
+    "aggregation_depths",
     "part_depths",
     "unique_states",
 ]
@@ -227,6 +228,16 @@ def aggregate_paper(y: NDArray[np.float64], parts: NDArray[np.float64], part_of_
     return estimate, chosen
 
 
+def aggregation_depths(model: BodyModel) -> NDArray[np.int64]:
+    """Depth in the tree of each part that owns degrees of freedom, -1 for one that owns none.
+
+    ``(K,)``: the depths that the "tree" and "greedy" aggregations walk; a part
+    without degrees of freedom (the default model's feet) has nothing to choose.
+    """
+    owns = np.bincount(np.asarray(model.part_of_dof, dtype=np.int64), minlength=model.K) > 0
+    return np.where(owns, part_depths(model.parents), -1)
+
+
 def part_depths(parents: ArrayLike) -> NDArray[np.int64]:
     """Depth of each part in the kinematic tree, ``(K,)`` (roots 0).
 
@@ -281,7 +292,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         self.N = self.settings.n_coarse
         self.M = self.settings.n_fine
         self.part_of_dof = np.asarray(model.part_of_dof, dtype=np.int64)  # (D,)
-        self.depth_of_part = part_depths(model.parents)  # (K,)
+        self.depth_of_part = aggregation_depths(model)  # (K,), -1 for a part without degrees of freedom
         self.depth_of_dof = self.depth_of_part[self.part_of_dof]  # (D,)
         self.grid_step = self.settings.grid_scale * self.delta  # (D,) quantisation step
         self.n_cells = grid_shape(self.lower, self.upper, self.grid_step)  # (D,) ⌈(θ_H − θ_L)/δ⌉

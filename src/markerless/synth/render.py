@@ -474,8 +474,9 @@ def body_mesh(model: BodyModel, shape: BodyShape | None = None) -> BodyMesh:
     Parameters
     ----------
     model:
-        The body model (subject sizes). Its cones give the limbs and torso; its
-        head cone is replaced by a neck and a skull; hips fill the gap between
+        The body model (subject sizes). Its cones give the limbs and torso
+        (not the shape-only parts of :meth:`~markerless.body.model.BodyModel.articulated`);
+        its head cone is replaced by a neck and a skull; hips fill the gap between
         the torso and the thighs; hands hang at the parts that carry the wrists
         and feet at the parts that carry the ankles.
     shape:
@@ -492,7 +493,9 @@ def body_mesh(model: BodyModel, shape: BodyShape | None = None) -> BodyMesh:
     extra = dict(zip(EXTRA_SHAPES, shape.extra_scale))
     head = model.joint_parts[JOINT_INDEX["head"]]
     root = model.joint_parts[JOINT_INDEX["pelvis"]]
-    pieces = [_cone_piece(model, k, shape.radius_scale[k]) for k in range(model.K) if k != head]
+    person = model.articulated().part_names  # the person's own feet, not the tracker's cones for them
+    pieces = [_cone_piece(model, k, shape.radius_scale[k]) for k in range(model.K)
+              if k != head and model.part_names[k] in person]
     pieces += _head_pieces(model, extra["neck"], extra["skull"])
     pieces.append(_pelvis_piece(model, extra["pelvis"], shape.radius_scale[root, 0]))
     for side in ("l", "r"):

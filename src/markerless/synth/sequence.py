@@ -363,7 +363,9 @@ def synthesize(
     progress:
         Called as ``progress(frames_done, F)`` after every frame.
     model:
-        The body model whose sizes are fitted to the subject (default preset).
+        The body model whose sizes are fitted to the subject (default preset); its
+        shape-only parts (the feet) are left out, as the person has its own
+        (:meth:`~markerless.body.model.BodyModel.articulated`).
     overwrite:
         Replace the frames of an existing sequence in ``out_dir``.
 
@@ -388,7 +390,8 @@ def synthesize(
     with SequenceWriter(out_dir, rig, name, fps, overwrite=overwrite,
                         image_format=settings.image_format) as writer, \
             JointsCsvWriter(writer.groundtruth_path) as groundtruth:
-        subject = fit_subject(load_preset("default") if model is None else model, joints[0])
+        person = (load_preset("default") if model is None else model).articulated()  # it gets feet of its own
+        subject = fit_subject(person, joints[0])
         shape = random_shape(subject.model, rng, settings.shape_variation)
         appearance = random_appearance(rng)
         plates = make_backgrounds(rig, rng)
