@@ -19,8 +19,8 @@ def model():
 
 
 def test_default_preset_sizes(model):
-    assert model.D == 25 and model.K == 10 and model.J == 15
-    assert list(model.parents) == [-1, 0, 0, 2, 0, 4, 0, 6, 0, 8]
+    assert model.D == 25 and model.K == 12 and model.J == 15
+    assert list(model.parents) == [-1, 0, 0, 2, 0, 4, 0, 6, 0, 8, 7, 9]  # the feet last, on the shins
     assert all(model.parents[k] < k for k in range(model.K))
     assert model.dof_names[:6] == ("root_tx", "root_ty", "root_tz", "root_yaw", "root_pitch", "root_roll")
     assert np.bincount(model.part_of_dof).tolist() == [6, 3, 3, 1, 3, 1, 3, 1, 3, 1]
@@ -41,9 +41,9 @@ def test_a_cone_with_extent_goes_on_past_its_distal_joint(model):
     np.testing.assert_allclose(hands.shape_segments[k], [0, 0, -1.6 * 260])
     np.testing.assert_allclose(hands.shape_radii[k], [38, 38 - 1.6 * 10])  # the taper goes on
     np.testing.assert_array_equal(hands.segments, model.segments)  # the joints stay where they were
-    others = np.arange(model.K) != k
+    others = (np.arange(model.K) != k) & ~np.isin(model.part_names, ["l_foot", "r_foot"])
     np.testing.assert_array_equal(hands.shape_segments[others], model.segments[others])
-    np.testing.assert_array_equal(model.shape_radii, model.radii)  # default: extent 1
+    np.testing.assert_array_equal(model.shape_radii[others], model.radii[others])  # extent 1, base 0
     assert hands.with_sizes(radius_scale=2.0).parts[k].extent == 1.6
 
 
@@ -53,22 +53,23 @@ def test_a_cone_with_base_begins_before_its_proximal_joint(model):
     np.testing.assert_allclose(hips.shape_segments[0], [0, 0, 650])  # from 130 mm below the pelvis to the neck
     np.testing.assert_allclose(hips.shape_radii[0], [145 - 0.25 * 15, 160])
     np.testing.assert_array_equal(hips.segments, model.segments)  # the joints stay where they were
-    np.testing.assert_array_equal(model.shape_starts, np.zeros((model.K, 3)))  # default: base 0
+    np.testing.assert_array_equal(model.shape_starts[:10], np.zeros((10, 3)))  # base 0 but for the feet
 
 
-def test_a_foot_without_degrees_of_freedom_rides_on_the_shin(model):
-    foot = {"name": "l_foot", "parent": "l_shin", "offset": "tip", "axis": [1.0, 0.0, 0.0], "length": 200.0,
-            "radius": [45.0, 35.0], "base": 0.3, "dofs": []}
-    feet = parse_preset(_edited(lambda d: d["parts"].append(foot)))
-    assert (feet.K, feet.D) == (model.K + 1, model.D)
+def test_the_feet_ride_on_the_shins_and_move_no_joint(model):
+    skeleton = model.articulated()  # the model without its shape-only parts
+    assert skeleton.part_names == model.part_names[:10] and (skeleton.K, skeleton.D) == (10, model.D)
+    assert skeleton.joint_parts == model.joint_parts
     rng = np.random.default_rng(0)
     states = model.clip(rng.normal(0, 0.5, (5, model.D)))
-    np.testing.assert_allclose(joint_positions(feet, states), joint_positions(model, states))  # no joint moves
-    R, t = part_poses(feet, states)
-    k, shin = feet.part_names.index("l_foot"), feet.part_names.index("l_shin")
-    np.testing.assert_allclose(R[:, k], R[:, shin])  # turns with the shin
-    np.testing.assert_allclose(t[:, k], joint_positions(model, states)[:, JI["l_ankle"]])  # from the ankle
-    np.testing.assert_allclose(feet.shape_starts[k], [-60, 0, 0])  # the heel behind it
+    np.testing.assert_allclose(joint_positions(model, states), joint_positions(skeleton, states))
+    R, t = part_poses(model, states)
+    for side in ("l", "r"):
+        foot, shin = model.part_names.index(f"{side}_foot"), model.part_names.index(f"{side}_shin")
+        np.testing.assert_allclose(R[:, foot], R[:, shin])  # turns with the shin
+        np.testing.assert_allclose(t[:, foot], joint_positions(model, states)[:, JI[f"{side}_ankle"]])  # at the ankle
+        np.testing.assert_allclose(model.shape_starts[foot], -0.3 * np.asarray(model.parts[foot].axis) * 180)  # heel
+    assert skeleton.articulated() is skeleton
 
 
 def test_hand_computed_poses(model):

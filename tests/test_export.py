@@ -22,7 +22,6 @@ from markerless.body.model import parse_preset
 from markerless.errors import InputError
 from markerless.io.run import load_run
 from markerless.export import (
-    DEFAULT_BVH_NAMES,
     EULER_ORDERS,
     UNIT_MM,
     WORLD_TO_Y_UP,
@@ -89,6 +88,9 @@ def joints(subject, states):
 
 
 CASES = [("cm", False), ("cm", True), ("m", False), ("m", True), ("mm", True)]
+DEPTH_FIRST = ["Hips", "Head", "LeftArm", "LeftForeArm", "RightArm", "RightForeArm",
+               "LeftUpLeg", "LeftLeg", "LeftFoot", "RightUpLeg", "RightLeg", "RightFoot"]
+"""The default model's BVH joints, as the file lists them (depth first)."""
 
 
 @pytest.mark.parametrize("units,y_up", CASES)
@@ -98,7 +100,7 @@ def test_bvh_round_trip_with_project_reader(tmp_path, subject, states, joints, u
     motion = read_bvh(path)
     assert motion.n_frames == F
     assert motion.frame_time == 1.0 / FPS
-    assert motion.skeleton.names == [DEFAULT_BVH_NAMES[p] for p in subject.part_names]
+    assert motion.skeleton.names == DEPTH_FIRST
     assert motion.skeleton.channels[0] == (
         "Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation", "Yrotation")
     assert all(c == ("Zrotation", "Xrotation", "Yrotation") for c in motion.skeleton.channels[1:])
@@ -138,7 +140,7 @@ def test_bvh_round_trip_with_bvhio(tmp_path, subject, states, joints, units, y_u
     container, names, points = _bvhio_joints(path, subject)
     assert container.FrameCount == F
     assert container.FrameTime == pytest.approx(1.0 / FPS, rel=1e-12)
-    assert names == [DEFAULT_BVH_NAMES[p] for p in subject.part_names]
+    assert names == DEPTH_FIRST
     world = (points * UNIT_MM[units]) @ axes_matrix(y_up)               # undo units and axes
     err = np.linalg.norm(world - joints, axis=-1)
     assert err.max() < 0.01                                              # mm; bvhio is float32
@@ -156,11 +158,11 @@ def test_y_up_rest_pose_stands_along_y(subject):
     rest = subject.rest_state()[None]
     up = model_motion(subject, rest, FPS, units="cm", y_up=True).skeleton
     flat = model_motion(subject, rest, FPS, units="cm", y_up=False).skeleton
-    head, shin = up.index("Head"), up.index("LeftLeg")
+    head, foot = up.index("Head"), up.index("LeftFoot")
     torso_length = subject.parts[0].length
     np.testing.assert_allclose(up.offsets[head], [0.0, torso_length / 10, 0.0], atol=1e-12)
     np.testing.assert_allclose(flat.offsets[head], [0.0, 0.0, torso_length / 10], atol=1e-12)
-    assert up.end_sites[shin][1] < 0 and flat.end_sites[shin][2] < 0
+    assert up.offsets[foot][1] < 0 and flat.offsets[foot][2] < 0  # the ankle is below the knee
     left_arm = up.offsets[up.index("LeftArm")]
     assert left_arm[2] < 0                                               # the left side is -z
     # The change of axes is the inverse of the one markerless.mocap reads y-up BVH with.
@@ -191,7 +193,7 @@ def test_joint_sites_of_the_default_model(subject):
     assert site["l_elbow"] == ("LeftForeArm", False)
     assert site["l_wrist"] == ("LeftForeArm", True)
     assert site["r_knee"] == ("RightLeg", False)
-    assert site["r_ankle"] == ("RightLeg", True)
+    assert site["r_ankle"] == ("RightFoot", False)                       # the foot starts at the ankle
     assert bvh_names(subject, {}) == list(subject.part_names)
 
 
@@ -200,16 +202,14 @@ def test_parts_not_listed_depth_first(tmp_path):
     data = tomllib.loads(resources.files("markerless.presets").joinpath("default.toml").read_text())
     parts = {p["name"]: p for p in data["parts"]}
     order = ["torso", "head", "l_uarm", "r_uarm", "l_thigh", "r_thigh",
-             "l_larm", "r_larm", "l_shin", "r_shin"]
+             "l_larm", "r_larm", "l_shin", "r_shin", "l_foot", "r_foot"]
     data["parts"] = [parts[n] for n in order]
     model = parse_preset(data)
     states = _states(model, n_frames=4, seed=8)
     path = tmp_path / "reordered.bvh"
     write_model_bvh(path, model, states, 30.0, units="cm", y_up=True)
     motion = read_bvh(path)
-    assert motion.skeleton.names == ["Hips", "Head", "LeftArm", "LeftForeArm", "RightArm",
-                                     "RightForeArm", "LeftUpLeg", "LeftLeg", "RightUpLeg",
-                                     "RightLeg"]
+    assert motion.skeleton.names == DEPTH_FIRST
     err = np.abs(bvh_joints(motion, model, units="cm", y_up=True) - joint_positions(model, states))
     assert err.max() < 0.01
 

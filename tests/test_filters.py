@@ -30,7 +30,7 @@ from markerless.filters import (
     make_filter,
 )
 from markerless.filters.annealing import survival_rate
-from markerless.filters.hpf import aggregate_paper, part_depths
+from markerless.filters.hpf import aggregate_paper, aggregation_depths, part_depths
 from markerless.joints import JOINT_NAMES
 
 
@@ -223,7 +223,8 @@ def test_default_delta_is_loaded_when_none():
 # ------------------------------------------------------------- hierarchical
 def test_part_depths():
     np.testing.assert_array_equal(part_depths(TOY.parents), [0, 1, 2, 1])
-    np.testing.assert_array_equal(part_depths(DEFAULT.parents), [0, 1, 1, 2, 1, 2, 1, 2, 1, 2])
+    np.testing.assert_array_equal(part_depths(DEFAULT.parents), [0, 1, 1, 2, 1, 2, 1, 2, 1, 2, 3, 3])
+    np.testing.assert_array_equal(aggregation_depths(DEFAULT), [0, 1, 1, 2, 1, 2, 1, 2, 1, 2, -1, -1])  # feet: no DOF
 
 
 def test_paper_aggregation_picks_each_parts_best_particle():
@@ -312,7 +313,7 @@ def test_fine_rounds_split_m_and_narrow_around_the_last_estimate():
     assert np.all(np.abs(z.std(0) - 1) < 0.08)
     extra = int(res.diagnostics["n_evaluations_tree"])  # greedy's own evaluations, over all rounds
     assert res.n_evaluations == int(res.diagnostics["n_unique_coarse"]) + M + extra == sum(len(c) for c in rec.calls)
-    assert extra <= R * (DEFAULT.K + int(part_depths(DEFAULT.parents).max()) + 1)  # K + depths per round
+    assert extra <= R * (10 + int(aggregation_depths(DEFAULT).max()) + 1)  # parts with DOFs + depths per round
 
 
 def load_default_delta():
