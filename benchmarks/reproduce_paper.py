@@ -656,8 +656,8 @@ class Report:
                 f"posed on each frame's ground-truth joints by least squares) reaches precision {100 * p1:.1f} % and "
                 f"recall {100 * r1:.1f} % in camera {self.plan['paper']['view']} ({100 * p4:.1f} % and {100 * r4:.1f} % "
                 "over 4 views) on these frames: no tracker with this body model can score much above that. Recall is "
-                "bounded by what the model does not draw (hands, feet, neck, the pelvis below the hips, hair, "
-                "clothes wider than the cones) and by the masks' noise, which matters most at the outline of thin "
+                "bounded by what the model does not draw or draws only roughly (hands, feet, neck, the pelvis below "
+                "the hips, hair, clothes wider than the cones) and by the masks' noise, which matters most at the outline of thin "
                 "limbs a few pixels wide.\n")
 
     # ------------------------------------------------------------------ paper
