@@ -15,15 +15,17 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from markerless.body import load_preset
 from markerless.cameras import default_rig
 from markerless.cli import app
 from markerless.cli import track as track_command
+from markerless.errors import InputError
 from markerless.evaluate import evaluate_run
 from markerless.io.joints_csv import read_joints_csv
 from markerless.mocap import motion_joints
 from markerless.synth.gait import gait_motion
 from markerless.synth.sequence import SynthSettings, synthesize
-from markerless.track import TrackConfig, track_sequence
+from markerless.track import TrackConfig, subject_arrays, subject_from_arrays, track_sequence
 
 SMALL = dict(coarse=40, fine=40, checkpoint_every=3)
 FRAMES = 12
@@ -96,6 +98,20 @@ def test_an_older_run_toml_replays_with_the_behaviour_it_ran_with(tmp_path):
                              if line.split(" = ")[0] not in later), encoding="utf-8")
     config, _ = TrackConfig.from_toml(older)
     assert (config.feedback, config.fine_rounds, config.explore, config.explore_first) == (False, 1, 0.0, False)
+
+
+def test_an_older_run_without_the_feet_rebuilds_its_subject():
+    # track.npz files from before the default model had feet store the sizes of 10 parts
+    model = load_preset("default")
+    subject = model.with_sizes(lengths=np.array([p.length for p in model.parts]) * 1.1, radius_scale=0.9)
+    stored = {k: v[:10] for k, v in subject_arrays(subject, "default").items()}  # the feet are parts 10, 11
+    rebuilt = subject_from_arrays(stored)
+    np.testing.assert_allclose(rebuilt.segments[:10], subject.segments[:10])
+    np.testing.assert_allclose(rebuilt.offsets[:10], subject.offsets[:10])
+    np.testing.assert_allclose(rebuilt.radii, model.radii * 0.9)  # the feet take the body's radius scale
+    np.testing.assert_allclose(rebuilt.segments[10:], model.segments[10:])  # and the preset's length
+    with pytest.raises(InputError, match="subject_lengths"):
+        subject_from_arrays({k: v[:7] for k, v in stored.items()})
 
 
 def test_killed_run_keeps_partial_output_and_resumes_identically(seq, tmp_path):

@@ -5,7 +5,8 @@ r(s) = (1 − s) r0 + s r1 at fraction s of its length (the model's
 ``shape_starts``, ``shape_segments`` and ``shape_radii``: a part whose preset
 sets ``extent`` > 1 goes on past its distal joint, e.g. a forearm carrying a
 hand, and one that sets ``base`` > 0 begins before its proximal joint, e.g. a
-torso that covers the hips). Seen from a camera, its outline is bounded by two *contour lines*: the points
+foot reaching behind the ankle). Seen from a camera, its outline is bounded by
+two *contour lines*: the points
 
     X(s, ±1) = start + s (end − start) ± r_e(s) e,     e = unit(u × v)
 

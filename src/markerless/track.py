@@ -295,11 +295,25 @@ def subject_arrays(model: BodyModel, body: str) -> dict[str, np.ndarray]:
 
 
 def subject_from_arrays(arrays, body: str = "default") -> BodyModel:
-    """Inverse of :func:`subject_arrays`."""
-    return load_preset(body).with_sizes(
-        lengths=arrays["subject_lengths"], offsets=arrays["subject_offsets"],
-        radius_scale=arrays["subject_radius_scale"],
-    )
+    """Inverse of :func:`subject_arrays`.
+
+    A run made before the preset gained its shape-only parts (the default model's feet,
+    :meth:`~markerless.body.model.BodyModel.articulated`) stored the other parts' sizes
+    only; the shape-only parts then keep the preset's sizes and the body's radius scale.
+    """
+    preset = load_preset(body)
+    lengths, offsets, scale = (np.asarray(arrays[f"subject_{k}"], dtype=float)
+                               for k in ("lengths", "offsets", "radius_scale"))
+    if len(lengths) != preset.K:
+        stored = np.flatnonzero(np.isin(preset.part_names, preset.articulated().part_names))  # (K',) parts stored
+        if not len(lengths) == len(offsets) == len(scale) == len(stored):
+            raise InputError(f"the run's subject has {len(lengths)} parts, body model {body!r} has {preset.K}",
+                             field="subject_lengths")
+        full_lengths, full_offsets = np.array([p.length for p in preset.parts]), preset.offsets.copy()
+        full_scale = np.full(preset.K, scale.mean())
+        full_lengths[stored], full_offsets[stored], full_scale[stored] = lengths, offsets, scale
+        lengths, offsets, scale = full_lengths, full_offsets, full_scale
+    return preset.with_sizes(lengths=lengths, offsets=offsets, radius_scale=scale)
 
 
 def _savez_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:

@@ -178,8 +178,8 @@ class BodyModel:
     @property
     def shape_starts(self) -> np.ndarray:
         """(K, 3) where each part's cone begins, in its own frame, mm: ``base`` segment
-        lengths before the proximal joint (the origin, where ``base`` = 0). A torso whose
-        cone begins below the pelvis joint covers the hips' region, which has no part."""
+        lengths before the proximal joint (the origin, where ``base`` = 0): a foot's
+        cone reaches behind the ankle to the heel."""
         return self._array("shape_starts", lambda: [-np.asarray(p.axis) * p.length * p.base for p in self.parts])
 
     @property
@@ -227,8 +227,8 @@ class BodyModel:
         if len(keep) == self.K:
             return self
         index = {k: i for i, k in enumerate(keep)} | {-1: -1}
-        parts = tuple(replace(self.parts[k], parent=index[self.parts[k].parent], mirror=index.get(self.parts[k].mirror, -1))
-                      for k in keep)
+        parts = tuple(replace(p, parent=index[p.parent], mirror=index.get(p.mirror, -1))
+                      for p in (self.parts[k] for k in keep))
         return replace(self, parts=parts, joint_parts=tuple(index[k] for k in self.joint_parts), _cache={})
 
     def with_sizes(
