@@ -25,7 +25,8 @@ from markerless.io.joints_csv import read_joints_csv
 from markerless.mocap import motion_joints
 from markerless.synth.gait import gait_motion
 from markerless.synth.sequence import SynthSettings, synthesize
-from markerless.track import TrackConfig, subject_arrays, subject_from_arrays, track_sequence
+from markerless.io.run import subject_from_arrays
+from markerless.track import TrackConfig, subject_arrays, track_sequence
 
 SMALL = dict(coarse=40, fine=40, checkpoint_every=3)
 FRAMES = 12

@@ -39,6 +39,7 @@ from markerless.export import write_model_bvh
 from markerless.filters import FILTERS, make_filter
 from markerless.filters.hpf import AGGREGATIONS
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter, read_joints_csv
+from markerless.io.run import subject_from_arrays
 from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
 from markerless.likelihood import LIKELIHOODS, LikelihoodSettings
@@ -292,28 +293,6 @@ def subject_arrays(model: BodyModel, body: str) -> dict[str, np.ndarray]:
         subject_offsets=model.offsets,
         subject_radius_scale=model.radii[:, 0] / preset.radii[:, 0],
     )
-
-
-def subject_from_arrays(arrays, body: str = "default") -> BodyModel:
-    """Inverse of :func:`subject_arrays`.
-
-    A run made before the preset gained its shape-only parts (the default model's feet,
-    :meth:`~markerless.body.model.BodyModel.articulated`) stored the other parts' sizes
-    only; the shape-only parts then keep the preset's sizes and the body's radius scale.
-    """
-    preset = load_preset(body)
-    lengths, offsets, scale = (np.asarray(arrays[f"subject_{k}"], dtype=float)
-                               for k in ("lengths", "offsets", "radius_scale"))
-    if len(lengths) != preset.K:
-        stored = np.flatnonzero(np.isin(preset.part_names, preset.articulated().part_names))  # (K',) parts stored
-        if not len(lengths) == len(offsets) == len(scale) == len(stored):
-            raise InputError(f"the run's subject has {len(lengths)} parts, body model {body!r} has {preset.K}",
-                             field="subject_lengths")
-        full_lengths, full_offsets = np.array([p.length for p in preset.parts]), preset.offsets.copy()
-        full_scale = np.full(preset.K, scale.mean())
-        full_lengths[stored], full_offsets[stored], full_scale[stored] = lengths, offsets, scale
-        lengths, offsets, scale = full_lengths, full_offsets, full_scale
-    return preset.with_sizes(lengths=lengths, offsets=offsets, radius_scale=scale)
 
 
 def _savez_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:

@@ -150,18 +150,40 @@ def load_run(out_dir: str | Path) -> TrackedRun:
     )
 
 
+def subject_from_arrays(arrays, body: str = "default", path: str | Path | None = None) -> BodyModel:
+    """The fitted subject stored in ``track.npz`` (inverse of :func:`markerless.track.subject_arrays`).
+
+    A run made before the preset gained its shape-only parts (the default model's feet,
+    :meth:`~markerless.body.model.BodyModel.articulated`) stored the other parts' sizes
+    only; the shape-only parts then keep the preset's sizes and the body's radius scale.
+    """
+    preset = load_preset(body)
+    lengths, offsets, scale = (np.asarray(arrays[f"subject_{k}"], dtype=float)
+                               for k in ("lengths", "offsets", "radius_scale"))
+    if len(lengths) != preset.K:
+        stored = np.flatnonzero(np.isin(preset.part_names, preset.articulated().part_names))  # (K',) parts stored
+        if not len(lengths) == len(offsets) == len(scale) == len(stored):
+            raise InputError(f"the run's subject has {len(lengths)} parts, body model {body!r} has {preset.K}",
+                             path=path, field="subject_lengths")
+        full_lengths, full_offsets = np.array([p.length for p in preset.parts]), preset.offsets.copy()
+        full_scale = np.full(preset.K, scale.mean())
+        full_lengths[stored], full_offsets[stored], full_scale[stored] = lengths, offsets, scale
+        lengths, offsets, scale = full_lengths, full_offsets, full_scale
+    return preset.with_sizes(lengths=lengths, offsets=offsets, radius_scale=scale)
+
+
 def _subject(arrays: dict[str, np.ndarray], body: str, path: Path) -> BodyModel:
     """The fitted subject of ``track.npz`` (the preset itself when no sizes are stored)."""
     try:
         preset = load_preset(body)
     except (OSError, KeyError, ValueError) as exc:
         raise InputError(f"cannot load body model {body!r}: {exc}", path=path, field="body") from None
-    keys = ("subject_lengths", "subject_offsets", "subject_radius_scale")
-    if not all(k in arrays for k in keys):
+    if not all(f"subject_{k}" in arrays for k in ("lengths", "offsets", "radius_scale")):
         return preset
     try:
-        return preset.with_sizes(lengths=arrays["subject_lengths"], offsets=arrays["subject_offsets"],
-                                 radius_scale=arrays["subject_radius_scale"])
+        return subject_from_arrays(arrays, body, path)
+    except InputError:
+        raise
     except (IndexError, ValueError) as exc:
         raise InputError(f"subject sizes do not fit body model {body!r}: {exc}", path=path,
                          field="subject_lengths") from None
