@@ -22,10 +22,10 @@ from markerless.cli import track as track_command
 from markerless.errors import InputError
 from markerless.evaluate import evaluate_run
 from markerless.io.joints_csv import read_joints_csv
+from markerless.io.run import subject_from_arrays
 from markerless.mocap import motion_joints
 from markerless.synth.gait import gait_motion
 from markerless.synth.sequence import SynthSettings, synthesize
-from markerless.io.run import subject_from_arrays
 from markerless.track import TrackConfig, subject_arrays, track_sequence
 
 SMALL = dict(coarse=40, fine=40, checkpoint_every=3)
