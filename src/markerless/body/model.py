@@ -215,15 +215,21 @@ class BodyModel:
         """Enforce the joint limits by clipping. states (..., D) -> (..., D)."""
         return np.clip(states, self.lower, self.upper)
 
+    @property
+    def shape_only(self) -> np.ndarray:
+        """(K,) bool: parts with no degree of freedom, no evaluation joint and no child
+        (the default model's feet, which ride on the shins)."""
+        return self._array("shape_only", lambda: [not p.dofs and k not in self.joint_parts and k not in self.parents
+                                                  for k, p in enumerate(self.parts)])
+
     def articulated(self) -> BodyModel:
-        """The model without its shape-only parts: those with no degree of freedom, no
-        evaluation joint and no child (the default model's feet, which ride on the shins).
+        """The model without its :attr:`shape_only` parts.
 
         The synthetic renderer draws its person from this model and gives it feet,
         hands, a skull and hips of its own, which differ from the tracker's cones
         (DESIGN.md §7: no inverse crime). The states are the same (same D).
         """
-        keep = [k for k, p in enumerate(self.parts) if p.dofs or k in self.joint_parts or k in self.parents]
+        keep = np.flatnonzero(~self.shape_only).tolist()
         if len(keep) == self.K:
             return self
         index = {k: i for i, k in enumerate(keep)} | {-1: -1}
@@ -389,7 +395,7 @@ def _parse_part(raw, k: int, index: dict[str, int], path) -> Part:
     if min(radius) <= 0:
         raise InputError("must be [proximal, distal] positive radii in mm", path=path, field=f"{where}.radius")
     extent = _positive(raw.get("extent", 1.0), f"{where}.extent", path, "a finite positive number")
-    if extent < 1.0 or (1 - extent) * radius[0] + extent * radius[1] <= 0:
+    if extent < 1.0 or _taper(radius, extent) <= 0:
         raise InputError("must be >= 1, and the cone's radius, tapered on to it, must stay positive",
                          path=path, field=f"{where}.extent")
     base = _number(raw.get("base", 0.0), f"{where}.base", path)

@@ -154,14 +154,14 @@ def subject_from_arrays(arrays, body: str = "default", path: str | Path | None =
     """The fitted subject stored in ``track.npz`` (inverse of :func:`markerless.track.subject_arrays`).
 
     A run made before the preset gained its shape-only parts (the default model's feet,
-    :meth:`~markerless.body.model.BodyModel.articulated`) stored the other parts' sizes
+    :attr:`~markerless.body.model.BodyModel.shape_only`) stored the other parts' sizes
     only; the shape-only parts then keep the preset's sizes and the body's radius scale.
     """
     preset = load_preset(body)
     lengths, offsets, scale = (np.asarray(arrays[f"subject_{k}"], dtype=float)
                                for k in ("lengths", "offsets", "radius_scale"))
     if len(lengths) != preset.K:
-        stored = np.flatnonzero(np.isin(preset.part_names, preset.articulated().part_names))  # (K',) parts stored
+        stored = np.flatnonzero(~preset.shape_only)  # (K',) the parts such a run stored
         if not len(lengths) == len(offsets) == len(scale) == len(stored):
             raise InputError(f"the run's subject has {len(lengths)} parts, body model {body!r} has {preset.K}",
                              path=path, field="subject_lengths")

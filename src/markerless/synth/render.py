@@ -475,7 +475,7 @@ def body_mesh(model: BodyModel, shape: BodyShape | None = None) -> BodyMesh:
     ----------
     model:
         The body model (subject sizes). Its cones give the limbs and torso
-        (not the shape-only parts of :meth:`~markerless.body.model.BodyModel.articulated`);
+        (not its :attr:`~markerless.body.model.BodyModel.shape_only` parts);
         its head cone is replaced by a neck and a skull; hips fill the gap between
         the torso and the thighs; hands hang at the parts that carry the wrists
         and feet at the parts that carry the ankles.
@@ -493,9 +493,8 @@ def body_mesh(model: BodyModel, shape: BodyShape | None = None) -> BodyMesh:
     extra = dict(zip(EXTRA_SHAPES, shape.extra_scale))
     head = model.joint_parts[JOINT_INDEX["head"]]
     root = model.joint_parts[JOINT_INDEX["pelvis"]]
-    person = model.articulated().part_names  # the person's own feet, not the tracker's cones for them
     pieces = [_cone_piece(model, k, shape.radius_scale[k]) for k in range(model.K)
-              if k != head and model.part_names[k] in person]
+              if k != head and not model.shape_only[k]]  # the person has its own feet, not the tracker's cones
     pieces += _head_pieces(model, extra["neck"], extra["skull"])
     pieces.append(_pelvis_piece(model, extra["pelvis"], shape.radius_scale[root, 0]))
     for side in ("l", "r"):
