@@ -47,6 +47,12 @@ def run_one(job: tuple[str, dict, str, int, str]) -> tuple[str, int, np.ndarray]
     return name, seed, np.linalg.norm(estimate - truth[: len(estimate)], axis=2).mean(axis=1)
 
 
+def runs_root(settings: dict, code: str) -> Path:
+    """The cache folder of the runs with these settings (TrackConfig fields and ``views``) and tracking code."""
+    key = hashlib.sha256(json.dumps({**settings, "code": code}, sort_keys=True).encode()).hexdigest()[:16]
+    return cache_root() / "tune" / key
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("settings", nargs="+", help="JSON objects of TrackConfig fields")
@@ -60,8 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     with ProcessPoolExecutor(args.workers) as pool:
         for text in args.settings:
             settings = {**json.loads(text), "views": args.views}
-            key = hashlib.sha256(json.dumps({**settings, "code": code}, sort_keys=True).encode()).hexdigest()[:16]
-            root = cache_root() / "tune" / key
+            root = runs_root(settings, code)
             jobs = [(n, settings, str(f), s, str(root / f"{n}_{s}")) for s in args.seeds for n, f in tuning.items()]
             errors = {(n, s): e for n, s, e in pool.map(run_one, jobs)}
             per_seed = np.array([np.concatenate([errors[n, s] for n in tuning]).mean() for s in args.seeds])

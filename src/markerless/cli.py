@@ -386,6 +386,24 @@ def export(
                       highlight=False)
 
 
+@app.command()
+def smooth(
+    out: Path = typer.Argument(..., help="Output folder of `markerless track` (left as it is).", file_okay=False),
+    dest: Path = typer.Option(..., "--out", help="Folder for the smoothed run (same files as OUT).", file_okay=False),
+    cutoff: float = typer.Option(4.0, "--cutoff", help="Low-pass cut-off, Hz (4: chosen on the tuning set)."),
+    order: int = typer.Option(2, "--order", help="Butterworth order of each of the two passes."),
+    fps: float | None = typer.Option(None, "--fps", help="Frame rate (default: the tracked sequence's)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace a run already in --out."),
+) -> None:
+    """Low-pass a run over time (zero-phase Butterworth on the states) into a new run folder."""
+    from markerless.smooth import smooth_run
+
+    with user_errors():
+        result = smooth_run(out, dest, cutoff_hz=cutoff, order=order, fps=fps, overwrite=overwrite)
+    console.print(f"wrote [bold]{escape(str(result.out))}[/]: {result.n_frames} frames low-passed at "
+                  f"{result.cutoff_hz:g} Hz ({result.fps:g} fps, from the {result.fps_source})", highlight=False)
+
+
 def _synth_cached(out: Path, motion: Path | None, frames: int, cameras: int, seed: int) -> Path:
     """Render the demo sequence unless ``out`` already holds the same one."""
     import tomllib

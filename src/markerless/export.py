@@ -843,13 +843,15 @@ def read_c3d(path: str | Path, y_up: bool = False) -> C3dData:
 # --------------------------------------------------------------------------- runs
 
 
-def run_fps(run: TrackedRun, out_dir: str | Path, fps: float | None = None) -> tuple[float, str]:
+def run_fps(run: TrackedRun, out_dir: str | Path, fps: float | None = None,
+            default: float | None = DEFAULT_FPS) -> tuple[float, str]:
     """The frame rate of a run and where it came from.
 
     ``fps`` wins when given; otherwise the ``fps`` of the sequence named in
     ``run.toml`` (opened with :func:`markerless.io.sequence.open_sequence`, the
     path taken as written or relative to the run folder); otherwise
-    :data:`DEFAULT_FPS`, with a warning.
+    ``default`` (:data:`DEFAULT_FPS`), with a warning, or with ``default=None``
+    an :class:`InputError` (for a result that the rate changes, as smoothing).
 
     Returns
     -------
@@ -875,9 +877,10 @@ def run_fps(run: TrackedRun, out_dir: str | Path, fps: float | None = None) -> t
                 return float(open_sequence(folder).fps), f"sequence {folder}"
             except InputError as exc:
                 why = f"the sequence cannot be opened ({exc})"
-    warnings.warn(f"{Path(out_dir)}: {why}; assuming {DEFAULT_FPS:g} fps (pass fps= to set it)",
-                  stacklevel=2)
-    return DEFAULT_FPS, "default"
+    if default is None:
+        raise InputError(f"the frame rate is unknown: {why}; pass it (--fps)", path=Path(out_dir) / "run.toml")
+    warnings.warn(f"{Path(out_dir)}: {why}; assuming {default:g} fps (pass fps= to set it)", stacklevel=2)
+    return default, "default"
 
 
 @dataclass

@@ -440,7 +440,8 @@ def track_sequence(
     likelihood = LIKELIHOODS[config.likelihood](model, rig, config.likelihood_settings)
     flt = make_filter(config, model, delta)
     recorder = _Recorder(model)
-    extra = dict(init_residuals_mm=residuals, delta=delta, views=np.array(views), **subject_arrays(model, config.body))
+    extra = dict(init_residuals_mm=residuals, delta=delta, views=np.array(views), fps=np.array(float(sequence.fps)),
+                 **subject_arrays(model, config.body))
 
     out.mkdir(parents=True, exist_ok=True)
     if resume and (out / CHECKPOINT / "state.npz").is_file():
