@@ -15,6 +15,7 @@ from markerless.likelihood import (
     LikelihoodSettings,
     SilhouetteLikelihood,
     bilinear,
+    foreground_samples,
 )
 from markerless.observe import observe_frame
 from markerless.outline import render_silhouettes
@@ -173,3 +174,15 @@ def test_numba_kernel_equals_numpy_path(model, rig, obs, true_state, cls, longer
     fast = cls(model, rig, LikelihoodSettings(), backend="numba")(states, obs)
     slow = cls(model, rig, LikelihoodSettings(), backend="numpy")(states, obs)
     np.testing.assert_allclose(fast.parts, slow.parts, atol=1e-9)
+
+
+def test_foreground_samples_are_evenly_spaced_in_raster_order():
+    masks = np.zeros((2, 4, 5), dtype=bool)
+    masks[0, 1, 1:4] = True  # 3 pixels in row 1
+    masks[0, 3, 0] = True  # and one in row 3
+    out = foreground_samples(masks, 3)  # (V, n, 2) as (u, v)
+    np.testing.assert_array_equal(out[0], [[1, 1], [3, 1], [0, 3]])  # ranks 0, 2 (1.5 rounds to 2), 3
+    assert np.isnan(out[1]).all()  # an empty view: all rows NaN
+    few = foreground_samples(masks[:1], 10)  # fewer pixels than asked: each once, then NaN rows
+    np.testing.assert_array_equal(few[0, :4], [[1, 1], [2, 1], [3, 1], [0, 3]])
+    assert np.isnan(few[0, 4:]).all()

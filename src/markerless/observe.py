@@ -80,6 +80,7 @@ __all__ = [
     "MogParams",
     "Observation",
     "ObserveParams",
+    "PlateForeground",
     "clean_mask",
     "edge_map",
     "edge_normaliser",
@@ -487,16 +488,38 @@ def foreground_mask(
     mask : (H, W) bool
         True on the person.
     """
-    if image.shape != background.shape or image.ndim != 3 or image.shape[2] != 3:
-        raise ValueError(
-            f"image and background must both be (H, W, 3); got {image.shape} and {background.shape}"
-        )
-    if backend not in ("numba", "numpy"):
-        raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
-    img = _median_u8(image, params.denoise_ksize)
-    plate = _median_u8(background, params.denoise_ksize)
-    raw = (_raw_foreground_numba if backend == "numba" else _raw_foreground_numpy)(img, plate, params)
-    return clean_mask(raw, params.cleanup)
+    return PlateForeground(background, params, backend).apply(image)
+
+
+class PlateForeground:
+    """:func:`foreground_mask` for one camera's frames: the plate is denoised once, not per frame.
+
+    Parameters
+    ----------
+    background : (H, W, 3) uint8
+        The camera's plate (BGR).
+    params, backend:
+        As for :func:`foreground_mask`.
+    """
+
+    def __init__(self, background: np.ndarray, params: ForegroundParams = ForegroundParams(),
+                 backend: Backend = "numba") -> None:
+        if background.ndim != 3 or background.shape[2] != 3:
+            raise ValueError(f"the background must be (H, W, 3), got {background.shape}")
+        if backend not in ("numba", "numpy"):
+            raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
+        self.params, self.backend = params, backend
+        self._plate = _median_u8(background, params.denoise_ksize)
+
+    def apply(self, image: np.ndarray) -> np.ndarray:
+        """The foreground of one frame, ``image (H, W, 3) uint8`` BGR -> ``(H, W)`` bool."""
+        if image.shape != self._plate.shape:
+            raise ValueError(
+                f"image and background must both be (H, W, 3); got {image.shape} and {self._plate.shape}"
+            )
+        img = _median_u8(image, self.params.denoise_ksize)
+        raw = (_raw_foreground_numba if self.backend == "numba" else _raw_foreground_numpy)(img, self._plate, self.params)
+        return clean_mask(raw, self.params.cleanup)
 
 
 @dataclass(frozen=True)
@@ -855,8 +878,8 @@ def iter_observations(
     sources = {name: mask_source(sequence, name) for name in names}
     from_masks = [n for n in names if sources[n] == "masks"]
     from_images = [n for n in names if sources[n] != "masks"]
-    plates = {n: sequence.read_background(n) for n in from_images if sources[n] == "background"}
-    mogs = {n: MogForeground(params.mog) for n in from_images if sources[n] == "mog"}
+    subtractors = {n: PlateForeground(sequence.read_background(n), params.foreground) if sources[n] == "background"
+                   else MogForeground(params.mog) for n in from_images}
     stop = sequence.n_frames if stop is None else stop
 
     mask_stream = sequence.iter_masks(from_masks, start, stop) if from_masks else None
@@ -874,11 +897,7 @@ def iter_observations(
                 if item is None:
                     return
                 for name, image in zip(from_images, item[1]):
-                    views[name] = (
-                        foreground_mask(image, plates[name], params.foreground)
-                        if name in plates
-                        else mogs[name].apply(image)
-                    )
+                    views[name] = subtractors[name].apply(image)
             masks = np.stack([views[n] for n in names])
             yield f, observe_frame(masks, params.edge_ksize, params.edge_sigma, params.region_blur)
     finally:
