@@ -186,3 +186,17 @@ def test_foreground_samples_are_evenly_spaced_in_raster_order():
     few = foreground_samples(masks[:1], 10)  # fewer pixels than asked: each once, then NaN rows
     np.testing.assert_array_equal(few[0, :4], [[1, 1], [2, 1], [3, 1], [0, 3]])
     assert np.isnan(few[0, 4:]).all()
+
+
+def test_frames_scored_in_turn_reuse_buffers_without_mixing_them(model, rig, obs, true_state):
+    other_state = true_state.copy()
+    other_state[model.dof_index("root_tx")] += 150.0
+    other = observe_frame(render_silhouettes(model, other_state, rig))
+    states = np.stack([true_state, other_state])
+    lik = SilhouetteLikelihood(model, rig)
+    first = lik(states, obs).parts
+    second = lik(states, other).parts  # refills the padded maps of the first frame
+    again = lik(states, obs).parts
+    np.testing.assert_array_equal(again, first)
+    np.testing.assert_array_equal(second, SilhouetteLikelihood(model, rig)(states, other).parts)
+    assert first[0].sum() > first[1].sum() and second[1].sum() > second[0].sum()

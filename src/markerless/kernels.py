@@ -245,11 +245,18 @@ def _charge_uncovered(geo, K, pu, pv, n_q, charge, near_d2, near_w2, near_k, out
             out_n[near_k[q]] += charge
 
 
-def pad_maps(maps: np.ndarray) -> np.ndarray:
-    """(V, H, W) -> (V, H + 2, W + 2) with a zero border: samples outside the image read 0."""
-    padded = np.zeros((maps.shape[0], maps.shape[1] + 2, maps.shape[2] + 2), dtype=np.float32)
-    padded[:, 1:-1, 1:-1] = maps
-    return padded
+def pad_maps(maps: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """(V, H, W) -> (V, H + 2, W + 2) float32 with a zero border: samples outside the image read 0.
+
+    ``out``: an earlier result to refill (only its interior is written, so its border is
+    still zero), which saves allocating and zeroing 5 MB per frame; a new array if it is
+    None or of another shape.
+    """
+    shape = (maps.shape[0], maps.shape[1] + 2, maps.shape[2] + 2)
+    if out is None or out.shape != shape or out.dtype != np.float32:
+        out = np.zeros(shape, dtype=np.float32)
+    out[:, 1:-1, 1:-1] = maps
+    return out
 
 
 @nb.njit(**_PARALLEL)
