@@ -166,3 +166,15 @@ def test_cli_writes_the_smoothed_run(raw, tmp_path):
     assert load_run(out).arrays["smoothing_cutoff_hz"] == 5.0
     bad = CliRunner().invoke(app, ["smooth", str(raw), "--out", str(tmp_path / "x"), "--cutoff", "40"])
     assert bad.exit_code != 0 and "cut-off" in bad.output
+
+
+def test_a_run_with_a_gap_in_its_frames_is_refused(raw, tmp_path):
+    gappy = tmp_path / "gappy"
+    gappy.mkdir()
+    with np.load(raw / "track.npz") as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    arrays["frames"] = np.concatenate([arrays["frames"][:5], arrays["frames"][5:] + 10])
+    np.savez(gappy / "track.npz", **arrays)
+    (gappy / "run.toml").write_text((raw / "run.toml").read_text())
+    with pytest.raises(InputError, match="not consecutive \\(4 is followed by 15\\)"):
+        smooth_run(gappy, tmp_path / "out")

@@ -518,7 +518,8 @@ class PlateForeground:
                 f"image and background must both be (H, W, 3); got {image.shape} and {self._plate.shape}"
             )
         img = _median_u8(image, self.params.denoise_ksize)
-        raw = (_raw_foreground_numba if self.backend == "numba" else _raw_foreground_numpy)(img, self._plate, self.params)
+        raw_foreground = _raw_foreground_numba if self.backend == "numba" else _raw_foreground_numpy
+        raw = raw_foreground(img, self._plate, self.params)
         return clean_mask(raw, self.params.cleanup)
 
 

@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -181,6 +180,9 @@ def smooth_run(
     if not overwrite and any((out / name).exists() for name in _WRITTEN):
         raise InputError("already holds a run; pass --overwrite to replace it", path=out, field="--out")
     run = load_run(src)
+    if "smoothing" in run.settings:
+        raise InputError("this run was smoothed already; smooth the raw run instead", path=src / "run.toml",
+                         field="smoothing")
     if run.n_frames and np.any(np.diff(run.frames) != 1):
         gap = int(np.flatnonzero(np.diff(run.frames) != 1)[0])
         raise InputError(f"the frames are not consecutive ({run.frames[gap]} is followed by {run.frames[gap + 1]})",
@@ -212,9 +214,7 @@ def _smoothed_toml(src: Path, cutoff_hz: float, order: int, fps: float) -> str:
     """The source's ``run.toml`` with a ``[smoothing]`` table that says how it was smoothed."""
     path = src / "run.toml"
     text = path.read_text(encoding="utf-8") if path.is_file() else ""
-    if "smoothing" in tomllib.loads(text):
-        raise InputError("this run was smoothed already; smooth the raw run instead", path=path, field="smoothing")
-    return (text.rstrip("\n") + "\n\n# `markerless smooth`: the states of the run in `source` (tracked with the settings above),\n"
-            "# low-passed over time (markerless.smooth).\n"
+    return (text.rstrip("\n") + "\n\n# `markerless smooth`: the states of the run in `source` "
+            "(tracked with the settings above),\n# low-passed over time (markerless.smooth).\n"
             f"[smoothing]\nsource = {json.dumps(str(src.resolve()))}\ncutoff_hz = {float(cutoff_hz)!r}\n"
             f"order = {order}\nfps = {float(fps)!r}\n")
