@@ -77,11 +77,12 @@ from markerless.body.fit import fit_poses
 from markerless.evaluate import evaluate_run, load_track
 from markerless.filters.hpf import aggregation_depths
 from markerless.io.joints_csv import read_joints_csv
+from markerless.io.run import subject_from_arrays
 from markerless.io.sequence import open_sequence
 from markerless.metrics import Spread, depth_split, pooled, silhouette_overlap, spread
 from markerless.observe import ObserveParams, iter_observations
 from markerless.outline import OUTLINE_LAYOUT, outline_polygons, project_parts, render_silhouettes
-from markerless.track import TrackConfig, initial_subject, subject_from_arrays, track_sequence
+from markerless.track import TrackConfig, initial_subject, track_sequence
 from markerless.viz import BONES, PALETTE
 
 REPO = Path(__file__).resolve().parents[1]

@@ -419,6 +419,12 @@ def test_export_run_frame_rate_sources(tmp_path, subject, states):
         result = export_run(out, bvh=tmp_path / "a.bvh", fps=25.0)
     assert (result.fps, result.fps_source) == (25.0, "argument")
     assert read_bvh(tmp_path / "a.bvh").frame_time == 1 / 25.0
+    with np.load(out / "track.npz") as npz:  # a run that stored its rate needs no sequence
+        np.savez(out / "track.npz", fps=np.array(30.0), **{k: npz[k] for k in npz.files})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = export_run(out, trc=tmp_path / "b.trc")
+    assert (result.fps, result.fps_source) == (30.0, "track.npz")
 
 
 def test_export_run_bad_input(tmp_path, subject, states):

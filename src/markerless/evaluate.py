@@ -26,12 +26,13 @@ import numpy as np
 
 from markerless.errors import InputError
 from markerless.io.joints_csv import read_joints_csv
+from markerless.io.run import subject_from_arrays
 from markerless.io.sequence import open_sequence
 from markerless.likelihood import LIKELIHOODS
 from markerless.metrics import SequenceMetrics, silhouette_overlap, summarise
 from markerless.observe import ObserveParams, iter_observations
 from markerless.outline import render_silhouettes
-from markerless.track import TrackConfig, subject_from_arrays
+from markerless.track import TrackConfig
 
 
 def load_track(out: Path) -> dict[str, np.ndarray]:

@@ -847,7 +847,8 @@ def run_fps(run: TrackedRun, out_dir: str | Path, fps: float | None = None,
             default: float | None = DEFAULT_FPS) -> tuple[float, str]:
     """The frame rate of a run and where it came from.
 
-    ``fps`` wins when given; otherwise the ``fps`` of the sequence named in
+    ``fps`` wins when given; otherwise the rate stored in ``track.npz`` (runs
+    written since it was stored); otherwise the ``fps`` of the sequence named in
     ``run.toml`` (opened with :func:`markerless.io.sequence.open_sequence`, the
     path taken as written or relative to the run folder); otherwise
     ``default`` (:data:`DEFAULT_FPS`), with a warning, or with ``default=None``
@@ -858,12 +859,14 @@ def run_fps(run: TrackedRun, out_dir: str | Path, fps: float | None = None,
     fps:
         Hz.
     source:
-        ``"argument"``, ``"sequence <path>"`` or ``"default"``.
+        ``"argument"``, ``"track.npz"``, ``"sequence <path>"`` or ``"default"``.
     """
     from markerless.io.sequence import open_sequence
 
     if fps is not None:
         return _check_fps(fps), "argument"
+    if "fps" in run.arrays:
+        return _check_fps(float(run.arrays["fps"])), "track.npz"
     why = "run.toml names no sequence"
     if run.sequence_path is not None:
         candidates = [run.sequence_path]

@@ -166,7 +166,7 @@ def smooth_run(
     ``out`` gets ``joints3d.csv``, ``angles.csv``, ``track.npz`` (every array of the
     source, with ``states`` and ``joints3d`` smoothed, plus ``smoothing_cutoff_hz``,
     ``smoothing_order`` and ``fps``), ``run.toml`` (the source's, plus a ``[smoothing]``
-    table) and ``motion.bvh``. ``fps`` defaults to the tracked sequence's.
+    table) and ``motion.bvh``. ``fps`` defaults to the run's (:func:`markerless.export.run_fps`).
 
     Raises
     ------
@@ -187,8 +187,7 @@ def smooth_run(
         gap = int(np.flatnonzero(np.diff(run.frames) != 1)[0])
         raise InputError(f"the frames are not consecutive ({run.frames[gap]} is followed by {run.frames[gap + 1]})",
                          path=src / "track.npz", field="frames")
-    rate, source = (float(run.arrays["fps"]), "track.npz") if fps is None and "fps" in run.arrays \
-        else run_fps(run, src, fps, default=None)
+    rate, source = run_fps(run, src, fps, default=None)
     toml = _smoothed_toml(src, cutoff_hz, order, rate)
     model = run.model
     states = lowpass_states(run.states, rate, cutoff_hz, is_rotation=model.is_rotation,

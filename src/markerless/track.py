@@ -39,7 +39,6 @@ from markerless.export import write_model_bvh
 from markerless.filters import FILTERS, make_filter
 from markerless.filters.hpf import AGGREGATIONS
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter, read_joints_csv
-from markerless.io.run import subject_from_arrays
 from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
 from markerless.likelihood import LIKELIHOODS, LikelihoodSettings
