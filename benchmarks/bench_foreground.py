@@ -104,12 +104,12 @@ def image_side_rate(frames: int = 120, repeats: int = 3) -> list[float]:
     return rates
 
 
-def _edge_maps_whole_stack(masks: np.ndarray) -> np.ndarray:
+def _edge_maps_whole_stack(masks: np.ndarray, ksize: int) -> np.ndarray:
     """observe.edge_map as it was: the (V, H, W) stack transposed to (H, W, V), filtered whole."""
     channels = np.ascontiguousarray(np.moveaxis(masks.astype(np.uint8), 0, -1))
     boundary = cv2.morphologyEx(channels, cv2.MORPH_GRADIENT, ob._CROSS).astype(np.float32)
-    blurred = cv2.GaussianBlur(boundary, (5, 5), 0.0, borderType=cv2.BORDER_REPLICATE)
-    edges = np.clip(np.moveaxis(blurred, -1, 0) / ob.edge_normaliser(5, 0.0), 0.0, 1.0)
+    blurred = cv2.GaussianBlur(boundary, (ksize, ksize), 0.0, borderType=cv2.BORDER_REPLICATE)
+    edges = np.clip(np.moveaxis(blurred, -1, 0) / ob.edge_normaliser(ksize, 0.0), 0.0, 1.0)
     return np.ascontiguousarray(edges, dtype=np.float32)
 
 
@@ -133,8 +133,9 @@ def timing(calls: int, record: bool) -> None:
                 if i > 0:
                     times.setdefault((step, backend), []).append(1e3 * (time.perf_counter() - t0))
     frames = [np.stack([foreground_mask(*pairs[5 * c + f], p) for c in range(4)]) for f in range(5)]
-    maps = {"numpy": lambda m: (_edge_maps_whole_stack(m), ob.region_map(m)),
-            "numba": lambda m: (ob.edge_map(m), ob.region_map(m))}
+    k = ob.ObserveParams().edge_ksize  # the tracker's gradient map
+    maps = {"numpy": lambda m: (_edge_maps_whole_stack(m, k), ob.region_map(m)),
+            "numba": lambda m: (ob.edge_map(m, k), ob.region_map(m))}
     for i in range(calls + 1):
         for backend, fn in maps.items():
             t0 = time.perf_counter()

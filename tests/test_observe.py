@@ -462,7 +462,7 @@ def test_observe_frame() -> None:
     assert isinstance(obs, Observation) and obs.n_views == 2 and obs.image_size == (60, 40)
     assert obs.masks.dtype == bool
     assert obs.edges.dtype == np.float32 and obs.regions.dtype == np.float32
-    np.testing.assert_array_equal(obs.edges, edge_map(masks))
+    np.testing.assert_array_equal(obs.edges, edge_map(masks, ObserveParams().edge_ksize))  # the pipeline's 13
     np.testing.assert_array_equal(obs.regions, masks.astype(np.float32))
     with pytest.raises(ValueError, match=r"\(V, H, W\)"):
         observe_frame(half_plane())
@@ -513,7 +513,7 @@ def test_iter_observations_uses_masks_when_present(tmp_path: Path) -> None:
     assert [f for f, _ in items] == [1, 2]
     for f, obs in items:
         np.testing.assert_array_equal(obs.masks, truths[f])
-        np.testing.assert_array_equal(obs.edges, edge_map(truths[f]))
+        np.testing.assert_array_equal(obs.edges, edge_map(truths[f], ObserveParams().edge_ksize))
 
 
 def test_iter_observations_subtracts_plates_else_runs_mog(tmp_path: Path) -> None:

@@ -94,11 +94,19 @@ def test_an_older_run_toml_replays_with_the_behaviour_it_ran_with(tmp_path):
     current.write_text(TrackConfig().to_toml(Path("SEQ")), encoding="utf-8")
     assert TrackConfig.from_toml(current)[0] == TrackConfig()  # today's files: every key is there
     older = tmp_path / "older.toml"
-    later = ("feedback", "fine_rounds", "explore", "explore_first")
+    later = ("feedback", "fine_rounds", "explore", "explore_first", "edge_ksize")
     older.write_text("".join(line + "\n" for line in current.read_text().splitlines()
                              if line.split(" = ")[0] not in later), encoding="utf-8")
     config, _ = TrackConfig.from_toml(older)
     assert (config.feedback, config.fine_rounds, config.explore, config.explore_first) == (False, 1, 0.0, False)
+    assert config.observe_params.edge_ksize == 5 and TrackConfig().observe_params.edge_ksize == 13
+
+
+@pytest.mark.parametrize("ksize", [0, 4, -3])
+def test_edge_ksize_must_be_odd_and_positive(ksize):
+    with pytest.raises(InputError, match="odd positive") as info:
+        TrackConfig(edge_ksize=ksize)
+    assert info.value.field == "edge_ksize"
 
 
 def test_an_older_run_without_the_feet_rebuilds_its_subject():

@@ -30,7 +30,7 @@ from markerless.io.run import subject_from_arrays
 from markerless.io.sequence import open_sequence
 from markerless.likelihood import LIKELIHOODS
 from markerless.metrics import SequenceMetrics, silhouette_overlap, summarise
-from markerless.observe import ObserveParams, iter_observations
+from markerless.observe import iter_observations
 from markerless.outline import render_silhouettes
 from markerless.track import TrackConfig
 
@@ -73,7 +73,7 @@ def evaluate_run(out: str | Path, seq: str | Path) -> SequenceMetrics:
     estimate_ll = np.full(F, np.nan)
     row = {int(f): i for i, f in enumerate(frames)}
     if F:
-        for f, obs in iter_observations(sequence, ObserveParams(), views, int(frames.min()), int(frames.max()) + 1):
+        for f, obs in iter_observations(sequence, config.observe_params, views, int(frames.min()), int(frames.max()) + 1):
             if f not in row:
                 continue
             i = row[f]

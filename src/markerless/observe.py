@@ -779,7 +779,7 @@ class Observation:
 
 
 def observe_frame(
-    masks: np.ndarray, edge_ksize: int = 5, edge_sigma: float = 0.0, region_blur: int = 0
+    masks: np.ndarray, edge_ksize: int = 13, edge_sigma: float = 0.0, region_blur: int = 0
 ) -> Observation:
     """Edge and region maps of one frame's masks.
 
@@ -788,7 +788,7 @@ def observe_frame(
     masks : (V, H, W) bool
         Foreground per view.
     edge_ksize, edge_sigma:
-        Gaussian of :func:`edge_map`.
+        Gaussian of :func:`edge_map` (default 13, as :class:`ObserveParams`).
     region_blur:
         Blur of :func:`region_map` (0: off).
 
@@ -817,14 +817,20 @@ class ObserveParams:
     mog:
         Adaptive subtraction where a camera has no plate (:class:`MogParams`).
     edge_ksize, edge_sigma:
-        Gaussian of the gradient map (paper: 5×5; sigma 0 = OpenCV's default).
+        Gaussian of the gradient map; sigma 0 = OpenCV's default (2.3 px for
+        13). Default 13, where the paper has 5×5: the tracked model's radii are
+        a guess and the person is not made of cones, so the model's outline
+        lies a few pixels off the observed one, beyond the 2 px that a 5×5 map
+        reaches. Chosen on CMU 131_01 (docs/tuning.md, "The gradient map's
+        width"); ``markerless track --config`` with ``edge_ksize = 5`` gives
+        the paper's map.
     region_blur:
         Blur of the region map (0: off).
     """
 
     foreground: ForegroundParams = field(default_factory=ForegroundParams)
     mog: MogParams = field(default_factory=MogParams)
-    edge_ksize: int = 5
+    edge_ksize: int = 13
     edge_sigma: float = 0.0
     region_blur: int = 0
 

@@ -67,7 +67,8 @@ class TrackConfig:
     (paper 1). fine_scale: D = fine_scale · diag(δ) in eq. (5) (paper 1).
     grid_scale: quantisation step = grid_scale · δ. views: camera names
     (empty: all). seed: of the run's numpy Generator.
-    start, stop: frames.
+    start, stop: frames. edge_ksize: the gradient map's Gaussian, odd (paper:
+    5; the default 13 tolerates the model's shape error, docs/tuning.md).
 
     Every setting is checked against its annotation when a config is built
     (from the CLI, ``run.toml`` or a batch manifest): ints are integers, not
@@ -105,6 +106,7 @@ class TrackConfig:
     sigma_m: float = LikelihoodSettings.sigma_m
     n_edge: int = LikelihoodSettings.n_edge
     n_region: int = LikelihoodSettings.n_region
+    edge_ksize: int = ObserveParams.edge_ksize
     checkpoint_every: int = 25
 
     def __post_init__(self) -> None:
@@ -126,6 +128,8 @@ class TrackConfig:
         if self.stop is not None and self.stop <= self.start:
             raise InputError(f"must be greater than start = {self.start} (or absent: to the end), got {self.stop}",
                              field="stop")
+        if self.edge_ksize < 1 or self.edge_ksize % 2 == 0:
+            raise InputError(f"must be an odd positive integer, got {self.edge_ksize}", field="edge_ksize")
         if not 0 <= self.explore <= 1:
             raise InputError(f"must be a fraction in [0, 1], got {self.explore}", field="explore")
         for name in ("delta_scale", "sigma_g", "sigma_r", "sigma_m"):
@@ -136,6 +140,10 @@ class TrackConfig:
     def likelihood_settings(self) -> LikelihoodSettings:
         return LikelihoodSettings(sigma_g=self.sigma_g, sigma_r=self.sigma_r, sigma_m=self.sigma_m,
                                   n_edge=self.n_edge, n_region=self.n_region)
+
+    @property
+    def observe_params(self) -> ObserveParams:
+        return ObserveParams(edge_ksize=self.edge_ksize)
 
     def to_toml(self, sequence: Path) -> str:
         lines = ["# The run that produced this folder: `markerless track --config run.toml` repeats it.",
@@ -191,7 +199,8 @@ class TrackConfig:
         return config, None if seq is None else Path(seq)
 
 
-_BEFORE_THEY_EXISTED: dict[str, object] = {"feedback": False, "fine_rounds": 1, "explore": 0.0, "explore_first": False}
+_BEFORE_THEY_EXISTED: dict[str, object] = {"feedback": False, "fine_rounds": 1, "explore": 0.0, "explore_first": False,
+                                           "edge_ksize": 5}
 """Settings added after run.toml's first version, each with the value that behaves as the
 filter did before it existed. ``to_toml`` writes every setting, so a run.toml without one
 of these was written before it existed, and is replayed as it ran, not with today's default."""
@@ -453,7 +462,7 @@ def track_sequence(
     stop = sequence.n_frames if config.stop is None else min(config.stop, sequence.n_frames)
     with JointsCsvWriter(out / "joints3d.csv", keep_rows=done if done else None) as jcsv, \
             CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names], keep_rows=done if done else None) as acsv:
-        observations = iter_observations(sequence, ObserveParams(), views, config.start + done, stop)
+        observations = iter_observations(sequence, config.observe_params, views, config.start + done, stop)
         for f, obs in prefetch(observations):  # the next frame is read while this one is tracked
             empty = int((~obs.masks.any(axis=(1, 2))).sum())  # views where the person is not seen
             t0 = time.perf_counter()
