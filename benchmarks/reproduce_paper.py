@@ -911,7 +911,7 @@ class Report:
             f"{default.noise_scale}, fine_scale = {default.fine_scale}, fine_rounds = {default.fine_rounds}, fine_shrink = "
             f"{default.fine_shrink}, explore = {default.explore:g}{' (first fine round)' if default.explore_first else ''}, grid_scale = {default.grid_scale}, delta_scale = "
             f"{default.delta_scale}, σ_g = {default.sigma_g}, σ_r = {default.sigma_r}, σ_m = {default.sigma_m}, "
-            f"default aggregation {default.aggregation!r}, default likelihood {default.likelihood!r}), except where a "
+            f"gradient map {default.edge_ksize}×{default.edge_ksize} (the paper's: 5×5), default aggregation {default.aggregation!r}, default likelihood {default.likelihood!r}), except where a "
             "table names budgets. Each cell: per seed, the mean over all frames of the set's sequences; then mean ± "
             "sample standard deviation over the seeds. Precision = |M∩S|/|M|, recall = |M∩S|/|S| of the rendered "
             "estimate M against the observed (noisy) foreground S, averaged over frames (and views). 3D error: mean "
