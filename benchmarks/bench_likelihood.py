@@ -1,10 +1,11 @@
 """Likelihood throughput: particle-view evaluations per second.
 
-    python benchmarks/bench_likelihood.py [--record] [--backend numba|numpy|both]
+    python benchmarks/bench_likelihood.py [--record] [--backend numba|numpy|both|cuda]
 
 Default body model, default sample counts, 640×480 views of the default rig,
 the model's own silhouette as the observation. Prints a table; ``--record``
-appends it to docs/performance.md.
+appends it to docs/performance.md. ``--backend cuda`` times the GPU kernels
+(needs an NVIDIA GPU and ``markerless[cuda]``), up to N = 100,000.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 from _common import append_rows, machine, timeit
 from markerless.body import load_preset
 from markerless.cameras import default_rig
-from markerless.likelihood import LIKELIHOODS, LikelihoodSettings
+from markerless.likelihood import LIKELIHOODS, LikelihoodSettings, gpu_available
 from markerless.observe import observe_frame
 from markerless.outline import render_silhouettes
 
@@ -24,8 +25,16 @@ from markerless.outline import render_silhouettes
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--record", action="store_true", help="append the table to docs/performance.md")
-    parser.add_argument("--backend", default="both", choices=["numba", "numpy", "both"])
+    parser.add_argument("--backend", default="both", choices=["numba", "numpy", "both", "cuda"])
     args = parser.parse_args()
+    gpu = ""
+    if args.backend == "cuda":
+        if not gpu_available():
+            raise SystemExit("--backend cuda: numba finds no CUDA GPU")
+        from numba import cuda
+
+        name = cuda.get_current_device().name
+        gpu = f", GPU: {name.decode() if isinstance(name, bytes) else name}"
     backends = ["numba", "numpy"] if args.backend == "both" else [args.backend]
     model = load_preset("default")
     settings = LikelihoodSettings()
@@ -36,7 +45,7 @@ def main() -> None:
     for V in (1, 4):
         rig = default_rig(4).subset([f"C{i + 1}" for i in range(V)])
         obs = observe_frame(render_silhouettes(model, x, rig))
-        for N in (100, 1_000, 10_000):
+        for N in (100, 1_000, 10_000) + ((100_000,) if args.backend == "cuda" else ()):
             states = model.clip(x + rng.normal(0, 1, (N, model.D)) * np.where(model.is_rotation, 0.1, 30.0))
             for name, cls in LIKELIHOODS.items():
                 for backend in backends:
@@ -46,13 +55,14 @@ def main() -> None:
                     med, spread = timeit(lambda: lik(states, obs), repeats=5)
                     rows.append([name, backend, str(V), f"{N:,}", f"{med * 1e3:.1f}", f"{spread * 1e3:.1f}", f"{N * V / med:,.0f}"])
     header = ["likelihood", "backend", "V", "N", "median ms", "spread ms", "particle-views/s"]
-    print(machine())
+    print(machine() + gpu)
     print(f"settings: {settings}")
     for r in [header] + rows:
         print("  ".join(f"{c:>12}" for c in r))
     if args.record:
         append_rows("Likelihood", header, rows,
-                    f"Command: `python benchmarks/bench_likelihood.py --record`. 640×480, {settings}.")
+                    f"Command: `python benchmarks/bench_likelihood.py --record{' --backend cuda' if gpu else ''}`. "
+                    f"640×480, {settings}{gpu}.")
 
 
 if __name__ == "__main__":

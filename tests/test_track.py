@@ -23,6 +23,7 @@ from markerless.errors import InputError
 from markerless.evaluate import evaluate_run
 from markerless.io.joints_csv import read_joints_csv
 from markerless.io.run import subject_from_arrays
+from markerless.likelihood import gpu_available
 from markerless.mocap import motion_joints
 from markerless.synth.gait import gait_motion
 from markerless.synth.sequence import SynthSettings, synthesize
@@ -231,6 +232,19 @@ def test_learn_delta_command_and_track_with_it(seq, tmp_path):
     assert config.delta_file == str(delta_file.resolve())
     with np.load(out / "track.npz", allow_pickle=False) as npz:
         np.testing.assert_allclose(npz["delta"], delta * config.delta_scale)
+
+
+@pytest.mark.skipif(gpu_available(), reason="a GPU is present: --device cuda would use it")
+def test_track_device_cuda_without_a_gpu_warns_and_tracks_on_the_cpu(seq, tmp_path):
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["track", str(seq), "--out", str(out), "--coarse", "20", "--fine", "20",
+                                      "--stop", "2", "--device", "cuda"])
+    assert result.exit_code == 0, result.output
+    assert "no CUDA GPU" in result.output
+    assert TrackConfig.from_toml(out / "run.toml")[0].device == "cuda"  # what was asked for
+    with np.load(out / "track.npz", allow_pickle=False) as npz:
+        assert str(npz["likelihood_backend"]) == "numba"  # where it ran
+    assert len(read_joints_csv(out / "joints3d.csv")[0]) == 2
 
 
 def test_track_command_defaults_are_track_config_defaults():

@@ -74,24 +74,28 @@ def user_errors() -> Iterator[None]:
 
 @contextmanager
 def sequence_warnings() -> Iterator[list[str]]:
-    """Print each :class:`~markerless.io.sequence.SequenceWarning` as one ``warning:`` line on stderr.
+    """Print each :class:`~markerless.io.sequence.SequenceWarning` (and
+    :class:`~markerless.likelihood.DeviceWarning`) as one ``warning:`` line on stderr.
 
     A sequence that can be used but not all of it (a damaged frame ends the
-    run early, a folder not in ``calibration.toml`` is ignored) warns instead
-    of failing; inside this block each such warning is printed once, as
+    run early, a folder not in ``calibration.toml`` is ignored), or a device
+    that is not there, warns instead of failing; inside this block each such warning is printed once, as
     ``warning: <message>``, instead of Python's two-line warning with the
     source file and line. Yields the list of messages printed so far. Other
     warnings are shown as usual.
     """
     from markerless.io.sequence import SequenceWarning
+    from markerless.likelihood import DeviceWarning
 
+    one_line = (SequenceWarning, DeviceWarning)
     notes: list[str] = []
     with warnings.catch_warnings():
-        warnings.simplefilter("always", SequenceWarning)  # our own de-duplication below, by message
+        for category in one_line:
+            warnings.simplefilter("always", category)  # our own de-duplication below, by message
         show_others = warnings.showwarning
 
         def show(message, category, filename, lineno, file=None, line=None) -> None:
-            if not issubclass(category, SequenceWarning):
+            if not issubclass(category, one_line):
                 show_others(message, category, filename, lineno, file, line)
             elif str(message) not in notes:
                 notes.append(str(message))
@@ -220,6 +224,11 @@ class LikelihoodName(str, Enum):
     silhouette = "silhouette"
 
 
+class Device(str, Enum):
+    cpu = "cpu"
+    cuda = "cuda"
+
+
 class Aggregation(str, Enum):
     paper = "paper"
     tree = "tree"
@@ -296,6 +305,9 @@ def track(
                                       help="δ learned from your own motion (`markerless learn-delta`); default: shipped."),
     rerun: Path | None = typer.Option(None, "--rerun", dir_okay=False,
                                       help="Also log the run to this Rerun recording (.rrd; needs markerless[rerun])."),
+    device: Device = typer.Option(Device.cpu, "--device",
+                                  help="Where the likelihood runs; cuda needs an NVIDIA GPU and markerless[cuda] "
+                                       "(without a GPU it warns and runs on the CPU)."),
 ) -> None:
     """Track a person through a sequence; writes joints3d.csv, angles.csv, track.npz, motion.bvh, run.toml."""
     from markerless.track import TrackConfig
@@ -310,7 +322,8 @@ def track(
                               start=start, stop=stop,
                               checkpoint_every=checkpoint_every, noise_scale=noise_scale, fine_scale=fine_scale,
                               fine_rounds=fine_rounds, fine_shrink=fine_shrink,
-                              A=velocity_gain, delta_file="" if delta is None else str(delta.resolve()))
+                              A=velocity_gain, delta_file="" if delta is None else str(delta.resolve()),
+                              device=device.value)
         with ExitStack() as stack:
             collectors = []
             if rerun is not None:

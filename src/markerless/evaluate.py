@@ -28,7 +28,7 @@ from markerless.errors import InputError
 from markerless.io.joints_csv import read_joints_csv
 from markerless.io.run import subject_from_arrays
 from markerless.io.sequence import open_sequence
-from markerless.likelihood import LIKELIHOODS
+from markerless.likelihood import make_likelihood
 from markerless.metrics import SequenceMetrics, silhouette_overlap, summarise
 from markerless.observe import iter_observations
 from markerless.outline import render_silhouettes
@@ -66,7 +66,7 @@ def evaluate_run(out: str | Path, seq: str | Path) -> SequenceMetrics:
     if coarse is not None and coarse.shape != track["states"].shape:
         raise InputError(f"diag_coarse_estimate has shape {coarse.shape}, states {track['states'].shape}",
                          path=out / "track.npz", field="diag_coarse_estimate")
-    likelihood = LIKELIHOODS[config.likelihood](model, rig, config.likelihood_settings)
+    likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     V, F = len(views), len(frames)
     precision, recall = np.zeros((V, F)), np.zeros((V, F))
     coarse_p, coarse_r = (np.zeros((V, F)), np.zeros((V, F))) if coarse is not None else (None, None)

@@ -259,16 +259,108 @@ def pad_maps(maps: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     return out
 
 
+@nb.njit(**_SERIAL)
+def _cone_starts(Rg, tg, starts, K, c0):
+    """Where each part's cone begins, world: c0[k] = t_k + R_k · starts[k] (K, 3)."""
+    for k in range(K):
+        for j in range(3):
+            c0[k, j] = tg[k, j] + Rg[k, j, 0] * starts[k, 0] + Rg[k, j, 1] * starts[k, 1] + Rg[k, j, 2] * starts[k, 2]
+
+
+@nb.njit(**_SERIAL)
+def _view_terms(v, Rg, c0, segments, radii, depth_ratios, Rv, tv, Kv, dist, sample_s, sample_q, Pe,
+                edges, regions, sigma_g, sigma_r, pixels_u, pixels_v, n_pixels, sigma_m, with_coverage,
+                geo, ends, points, near_d2, near_w2, near_k, out_n):
+    """Add one particle's per-part terms in view v to ``out_n (K,)``: eq. (3), and the coverage term.
+
+    ``Rg (K, 3, 3)`` and ``c0 (K, 3)`` are the particle's part rotations and cone
+    starts; ``sample_s``, ``sample_q (S,)`` every sample of a part as (s, q): the point
+    at s along the axis, q · radius across it (edge points 2p and 2p + 1 on either
+    side, then the region points); the rest of the arrays are scratch. The CPU
+    kernel and the GPU kernel (:mod:`markerless.cuda_kernels`) both run this code.
+    (Some scratch comes packed, ``ends (2, 3)`` and ``points (5, S)``: CPython passes
+    30 arguments or more as ``*args``, which numba cannot inline.)
+    """
+    cs, ce = ends[0], ends[1]
+    sx, sy, sz, su, sw = points[0], points[1], points[2], points[3], points[4]
+    K = Rg.shape[0]
+    S = sample_s.shape[0]
+    Mg = K * 2 * Pe
+    Nr = K * (S - 2 * Pe)
+    for k in range(K):
+        # axis ends in camera coordinates
+        for i in range(3):
+            cs[i] = tv[v, i]
+            ce[i] = tv[v, i]
+            for j in range(3):
+                cs[i] += Rv[v, i, j] * c0[k, j]
+                ce[i] += Rv[v, i, j] * (c0[k, j] + Rg[k, j, 0] * segments[k, 0] + Rg[k, j, 1] * segments[k, 1] + Rg[k, j, 2] * segments[k, 2])
+        ax, ay, az = ce[0] - cs[0], ce[1] - cs[1], ce[2] - cs[2]
+        mx, my, mz = 0.5 * (cs[0] + ce[0]), 0.5 * (cs[1] + ce[1]), 0.5 * (cs[2] + ce[2])
+        ex, ey, ez = ay * mz - az * my, az * mx - ax * mz, ax * my - ay * mx  # e = axis × ray
+        norm = max(math.sqrt(ex * ex + ey * ey + ez * ez), 1e-9)
+        ex, ey, ez = ex / norm, ey / norm, ez / norm
+        # cross-section radius along e: part axes y (lateral) and x (depth) in camera coordinates
+        e_y = 0.0
+        e_x = 0.0
+        for i in range(3):
+            col_y = Rv[v, i, 0] * Rg[k, 0, 1] + Rv[v, i, 1] * Rg[k, 1, 1] + Rv[v, i, 2] * Rg[k, 2, 1]
+            col_x = Rv[v, i, 0] * Rg[k, 0, 0] + Rv[v, i, 1] * Rg[k, 1, 0] + Rv[v, i, 2] * Rg[k, 2, 0]
+            e_i = ex if i == 0 else (ey if i == 1 else ez)
+            e_y += e_i * col_y
+            e_x += e_i * col_x
+        scale = math.sqrt(e_y * e_y + (depth_ratios[k] * e_x) ** 2)
+        r0, r1 = radii[k, 0], radii[k, 1]
+        # every sample point in camera coordinates, then all projected in one
+        # vectorised loop, then the map lookups
+        for i in range(S):
+            t = sample_s[i]
+            c = sample_q[i] * ((1 - t) * r0 + t * r1) * scale
+            sx[i] = cs[0] + t * ax + c * ex
+            sy[i] = cs[1] + t * ay + c * ey
+            sz[i] = cs[2] + t * az + c * ez
+        _project(sx, sy, sz, S, Kv, dist, v, su, sw)
+        edge_sum = 0.0
+        for i in range(2 * Pe):
+            edge_sum += (1.0 - _bilinear(edges, v, su[i], sw[i])) ** 2
+        region_sum = 0.0
+        for i in range(2 * Pe, S):
+            region_sum += (1.0 - _bilinear(regions, v, su[i], sw[i])) ** 2
+        if with_coverage:  # half widths at both ends, from the first and last edge pairs
+            geo[k, 4] = 0.5 * math.sqrt((su[1] - su[0]) ** 2 + (sw[1] - sw[0]) ** 2)
+            last = 2 * (Pe - 1)
+            geo[k, 5] = 0.5 * math.sqrt((su[last + 1] - su[last]) ** 2 + (sw[last + 1] - sw[last]) ** 2)
+        out_n[k] += -0.5 * (edge_sum / (sigma_g * sigma_g * Mg) + region_sum / (sigma_r * sigma_r * Nr))
+        if with_coverage:
+            geo[k, 0], geo[k, 1] = _pixel(cs[0], cs[1], cs[2], Kv, dist, v)
+            geo[k, 2], geo[k, 3] = _pixel(ce[0], ce[1], ce[2], Kv, dist, v)
+            geo[k, 6] = mz
+            geo[k, 7], geo[k, 8] = geo[k, 2] - geo[k, 0], geo[k, 3] - geo[k, 1]
+            geo[k, 9] = 1.0 / max(geo[k, 7] * geo[k, 7] + geo[k, 8] * geo[k, 8], 1e-9)
+    if with_coverage:
+        _charge_uncovered(geo, K, pixels_u[v], pixels_v[v], n_pixels[v],
+                          -0.5 / (max(n_pixels[v], 1) * sigma_m * sigma_m), near_d2, near_w2, near_k, out_n)
+
+
+def sample_layout(edge_s: np.ndarray, region_s: np.ndarray, region_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every sample of a part as (s, q), ``(S,)`` each, S = 2 Pe + Pr: the edge points
+    2p and 2p + 1 at ``edge_s[p]`` on either side (q = ±1), then the region points."""
+    sample_s = np.concatenate([np.repeat(edge_s, 2), region_s]).astype(np.float64)
+    sample_q = np.concatenate([np.tile([1.0, -1.0], len(edge_s)), region_q]).astype(np.float64)
+    return sample_s, sample_q
+
+
 @nb.njit(**_PARALLEL)
 def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, starts, segments, radii, depth_ratios,
-                     Rv, tv, Kv, dist, edge_s, region_s, region_q, edges, regions, sigma_g, sigma_r,
+                     Rv, tv, Kv, dist, sample_s, sample_q, Pe, edges, regions, sigma_g, sigma_r,
                      pixels_u, pixels_v, n_pixels, sigma_m, with_coverage):
     """Per-part log-likelihood (N, K) of eq. (3), plus the coverage term when ``with_coverage``.
 
     ``starts``, ``segments``, ``radii`` and ``depth_ratios`` are the parts' cones (:func:`shape_arrays`);
-    ``edges`` and ``regions`` are the maps with a zero border (:func:`pad_maps`);
-    ``pixels_u``, ``pixels_v`` (V, Q) the coverage pixels' coordinates, of which
-    the first ``n_pixels[v]`` are used in view v.
+    ``sample_s``, ``sample_q`` (S,) a part's samples (:func:`sample_layout`), the first
+    ``2 Pe`` of them on its contour; ``edges`` and ``regions`` are the maps with a zero
+    border (:func:`pad_maps`); ``pixels_u``, ``pixels_v`` (V, Q) the coverage pixels'
+    coordinates, of which the first ``n_pixels[v]`` are used in view v.
 
     See :func:`markerless.likelihood.edge_region_terms` and
     :func:`markerless.likelihood.coverage_terms` for the definitions.
@@ -276,89 +368,24 @@ def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, sta
     N = states.shape[0]
     K = parents.shape[0]
     V = Rv.shape[0]
-    Pe = edge_s.shape[0]
-    Pr = region_s.shape[0]
-    Mg = K * 2 * Pe
-    Nr = K * Pr
-    S = 2 * Pe + Pr
-    # every sample of a part as (s, q): the point at s along the axis, q · radius across it;
-    # edge points 2p and 2p + 1 on either side (q = ±1), then the region points
-    sample_s, sample_q = np.empty(S), np.empty(S)
-    for p in range(Pe):
-        sample_s[2 * p], sample_s[2 * p + 1] = edge_s[p], edge_s[p]
-        sample_q[2 * p], sample_q[2 * p + 1] = 1.0, -1.0
-    sample_s[2 * Pe:], sample_q[2 * Pe:] = region_s, region_q
+    S = sample_s.shape[0]
     out = np.zeros((N, K))
     for n in nb.prange(N):
         Rg = np.empty((K, 3, 3))
         tg = np.empty((K, 3))
         geo = np.zeros((K, 10))  # per part, in one view: a(2), b(2), w0, w1, depth, b - a (2), 1/|b - a|²
-        cs = np.empty(3)
-        ce = np.empty(3)
+        ends = np.empty((2, 3))  # a part's axis ends, camera
         c0 = np.empty((K, 3))  # where each part's cone begins, world
-        sx, sy, sz = np.empty(S), np.empty(S), np.empty(S)  # one part's sample points
-        su, sw = np.empty(S), np.empty(S)  # and their pixels
+        points = np.empty((5, S))  # one part's sample points (x, y, z) and their pixels (u, v)
         near_d2 = np.empty(pixels_u.shape[1])  # scratch of _charge_uncovered, per coverage pixel
         near_w2 = np.empty(pixels_u.shape[1])
         near_k = np.empty(pixels_u.shape[1], dtype=np.int64)
         _fk_one(states[n], parents, offsets, dof_kind, dof_axis, dof_part, Rg, tg)
-        for k in range(K):
-            for j in range(3):
-                c0[k, j] = tg[k, j] + Rg[k, j, 0] * starts[k, 0] + Rg[k, j, 1] * starts[k, 1] + Rg[k, j, 2] * starts[k, 2]
+        _cone_starts(Rg, tg, starts, K, c0)
         for v in range(V):
-            for k in range(K):
-                # axis ends in camera coordinates
-                for i in range(3):
-                    cs[i] = tv[v, i]
-                    ce[i] = tv[v, i]
-                    for j in range(3):
-                        cs[i] += Rv[v, i, j] * c0[k, j]
-                        ce[i] += Rv[v, i, j] * (c0[k, j] + Rg[k, j, 0] * segments[k, 0] + Rg[k, j, 1] * segments[k, 1] + Rg[k, j, 2] * segments[k, 2])
-                ax, ay, az = ce[0] - cs[0], ce[1] - cs[1], ce[2] - cs[2]
-                mx, my, mz = 0.5 * (cs[0] + ce[0]), 0.5 * (cs[1] + ce[1]), 0.5 * (cs[2] + ce[2])
-                ex, ey, ez = ay * mz - az * my, az * mx - ax * mz, ax * my - ay * mx  # e = axis × ray
-                norm = max(math.sqrt(ex * ex + ey * ey + ez * ez), 1e-9)
-                ex, ey, ez = ex / norm, ey / norm, ez / norm
-                # cross-section radius along e: part axes y (lateral) and x (depth) in camera coordinates
-                e_y = 0.0
-                e_x = 0.0
-                for i in range(3):
-                    col_y = Rv[v, i, 0] * Rg[k, 0, 1] + Rv[v, i, 1] * Rg[k, 1, 1] + Rv[v, i, 2] * Rg[k, 2, 1]
-                    col_x = Rv[v, i, 0] * Rg[k, 0, 0] + Rv[v, i, 1] * Rg[k, 1, 0] + Rv[v, i, 2] * Rg[k, 2, 0]
-                    e_i = ex if i == 0 else (ey if i == 1 else ez)
-                    e_y += e_i * col_y
-                    e_x += e_i * col_x
-                scale = math.sqrt(e_y * e_y + (depth_ratios[k] * e_x) ** 2)
-                r0, r1 = radii[k, 0], radii[k, 1]
-                # every sample point in camera coordinates, then all projected in one
-                # vectorised loop, then the map lookups
-                for i in range(S):
-                    t = sample_s[i]
-                    c = sample_q[i] * ((1 - t) * r0 + t * r1) * scale
-                    sx[i] = cs[0] + t * ax + c * ex
-                    sy[i] = cs[1] + t * ay + c * ey
-                    sz[i] = cs[2] + t * az + c * ez
-                _project(sx, sy, sz, S, Kv, dist, v, su, sw)
-                edge_sum = 0.0
-                for i in range(2 * Pe):
-                    edge_sum += (1.0 - _bilinear(edges, v, su[i], sw[i])) ** 2
-                region_sum = 0.0
-                for i in range(2 * Pe, S):
-                    region_sum += (1.0 - _bilinear(regions, v, su[i], sw[i])) ** 2
-                if with_coverage:  # half widths at both ends, from the first and last edge pairs
-                    geo[k, 4] = 0.5 * math.sqrt((su[1] - su[0]) ** 2 + (sw[1] - sw[0]) ** 2)
-                    last = 2 * (Pe - 1)
-                    geo[k, 5] = 0.5 * math.sqrt((su[last + 1] - su[last]) ** 2 + (sw[last + 1] - sw[last]) ** 2)
-                out[n, k] += -0.5 * (edge_sum / (sigma_g * sigma_g * Mg) + region_sum / (sigma_r * sigma_r * Nr))
-                if with_coverage:
-                    geo[k, 0], geo[k, 1] = _pixel(cs[0], cs[1], cs[2], Kv, dist, v)
-                    geo[k, 2], geo[k, 3] = _pixel(ce[0], ce[1], ce[2], Kv, dist, v)
-                    geo[k, 6] = mz
-                    geo[k, 7], geo[k, 8] = geo[k, 2] - geo[k, 0], geo[k, 3] - geo[k, 1]
-                    geo[k, 9] = 1.0 / max(geo[k, 7] * geo[k, 7] + geo[k, 8] * geo[k, 8], 1e-9)
-            if with_coverage:
-                _charge_uncovered(geo, K, pixels_u[v], pixels_v[v], n_pixels[v],
-                                  -0.5 / (max(n_pixels[v], 1) * sigma_m * sigma_m), near_d2, near_w2, near_k, out[n])
+            _view_terms(v, Rg, c0, segments, radii, depth_ratios, Rv, tv, Kv, dist, sample_s, sample_q, Pe,
+                        edges, regions, sigma_g, sigma_r, pixels_u, pixels_v, n_pixels, sigma_m, with_coverage,
+                        geo, ends, points, near_d2, near_w2, near_k, out[n])
     return out
 
 

@@ -38,6 +38,7 @@ References
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -181,6 +182,12 @@ def foreground_samples(masks: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
+BACKENDS = ("numba", "numpy", "cuda")
+"""Where a likelihood runs: the fused CPU kernels (:mod:`markerless.kernels`), the
+numpy reference path they are tested against, or an NVIDIA GPU
+(:mod:`markerless.cuda_kernels`, the CPU kernels' own code compiled for CUDA)."""
+
+
 class EdgeRegionLikelihood:
     """The paper's eq. (3) over all views, with per-part terms (eq. 7).
 
@@ -191,28 +198,31 @@ class EdgeRegionLikelihood:
 
     def __init__(self, model: BodyModel, rig: Rig, settings: LikelihoodSettings = LikelihoodSettings(),
                  backend: str = "numba") -> None:
-        if backend not in ("numba", "numpy"):
-            raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
         self.model, self.rig, self.settings, self.backend = model, rig, settings, backend
         self.layout = settings.layout
         self._frame: tuple | None = None  # (observation, padded maps, coverage pixels and counts)
-        if backend == "numba":
+        if backend != "numpy":
             from markerless import kernels
 
             parents, offsets, _, dof_kind, dof_axis, dof_part = kernels.model_arrays(model)
             self._model_arrays = (parents, offsets, dof_kind, dof_axis, dof_part, *kernels.shape_arrays(model))
             self._rig_arrays = kernels.rig_arrays(rig)
+            self._samples = kernels.sample_layout(self.layout.edge_s, self.layout.region_s, self.layout.region_q)
+        if backend == "cuda":
+            from markerless import cuda_kernels
+
+            self._gpu = cuda_kernels.LikelihoodKernel(self._model_arrays, self._rig_arrays, self._samples,
+                                                      len(self.layout.edge_s))
 
     def _terms(self, states: np.ndarray, obs: Observation) -> np.ndarray:
-        if self.backend == "numba":
-            return self._terms_numba(states, obs)
-        proj = project_parts(self.model, states, self.rig, self.layout)
-        terms = edge_region_terms(proj, obs, self.settings)
-        if self.coverage:
-            terms += coverage_terms(proj, foreground_samples(obs.masks, self.settings.n_coverage), self.settings)
-        return terms
-
-    def _terms_numba(self, states: np.ndarray, obs: Observation) -> np.ndarray:
+        if self.backend == "numpy":
+            proj = project_parts(self.model, states, self.rig, self.layout)
+            terms = edge_region_terms(proj, obs, self.settings)
+            if self.coverage:
+                terms += coverage_terms(proj, foreground_samples(obs.masks, self.settings.n_coverage), self.settings)
+            return terms
         from markerless import kernels
 
         s = self.settings
@@ -223,10 +233,14 @@ class EdgeRegionLikelihood:
             old = (None, None, None) if self._frame is None else self._frame  # refill the last frame's buffers
             self._frame = (obs, kernels.pad_maps(obs.edges, old[1]), kernels.pad_maps(obs.regions, old[2]),
                            np.ascontiguousarray(pixels[..., 0]), np.ascontiguousarray(pixels[..., 1]), n_pixels)
+            if self.backend == "cuda":
+                self._gpu.set_frame(*self._frame[1:])
+        states = np.ascontiguousarray(states, dtype=np.float64)
+        if self.backend == "cuda":
+            return self._gpu(states, s.sigma_g, s.sigma_r, s.sigma_m, self.coverage)
         _, edges, regions, pixels_u, pixels_v, n_pixels = self._frame
         return kernels.likelihood_parts(
-            np.ascontiguousarray(states, dtype=np.float64), *self._model_arrays, *self._rig_arrays,
-            self.layout.edge_s, self.layout.region_s, self.layout.region_q,
+            states, *self._model_arrays, *self._rig_arrays, *self._samples, len(self.layout.edge_s),
             edges, regions, s.sigma_g, s.sigma_r, pixels_u, pixels_v, n_pixels, s.sigma_m, self.coverage,
         )
 
@@ -245,3 +259,38 @@ class SilhouetteLikelihood(EdgeRegionLikelihood):
 
 LIKELIHOODS = {"edge-region": EdgeRegionLikelihood, "silhouette": SilhouetteLikelihood}
 """Likelihoods by the name used in settings and on the command line."""
+
+class DeviceWarning(RuntimeWarning):
+    """The device asked for cannot be used; the work runs on the CPU instead."""
+
+
+DEVICES = ("cpu", "cuda")
+"""Where ``track`` and ``evaluate`` compute the likelihood (setting ``device``)."""
+
+
+def gpu_available() -> bool:
+    """Whether numba finds a CUDA GPU to run the likelihood on (False if ``numba.cuda`` is missing)."""
+    try:
+        from markerless import cuda_kernels
+    except ImportError:
+        return False
+    return cuda_kernels.available()
+
+
+def make_likelihood(name: str, model: BodyModel, rig: Rig, settings: LikelihoodSettings = LikelihoodSettings(),
+                    device: str = "cpu") -> EdgeRegionLikelihood:
+    """The likelihood ``name`` (a key of :data:`LIKELIHOODS`) on ``device`` ("cpu" or "cuda").
+
+    With "cuda" and no usable GPU it warns (:class:`DeviceWarning`) and runs on the CPU;
+    ``.backend`` says where it runs ("numba" or "cuda").
+    """
+    if device not in DEVICES:
+        raise ValueError(f"device must be one of {list(DEVICES)}, got {device!r}")
+    backend = "numba"
+    if device == "cuda":
+        if gpu_available():
+            backend = "cuda"
+        else:
+            warnings.warn("device 'cuda': numba finds no CUDA GPU (install markerless[cuda] on a machine with an "
+                          "NVIDIA driver); the likelihood runs on the CPU", DeviceWarning, stacklevel=2)
+    return LIKELIHOODS[name](model, rig, settings, backend=backend)

@@ -41,7 +41,7 @@ from markerless.filters.hpf import AGGREGATIONS
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter, read_joints_csv
 from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
-from markerless.likelihood import LIKELIHOODS, LikelihoodSettings
+from markerless.likelihood import DEVICES, LIKELIHOODS, LikelihoodSettings, make_likelihood
 from markerless.observe import ObserveParams, iter_observations, prefetch
 
 
@@ -69,6 +69,8 @@ class TrackConfig:
     (empty: all). seed: of the run's numpy Generator.
     start, stop: frames. edge_ksize: the gradient map's Gaussian, odd (paper:
     5; the default 13 tolerates the model's shape error, docs/tuning.md).
+    device: "cpu" | "cuda", where the likelihood runs (without a GPU, "cuda"
+    warns and runs on the CPU; ``track.npz`` records where it ran).
 
     Every setting is checked against its annotation when a config is built
     (from the CLI, ``run.toml`` or a batch manifest): ints are integers, not
@@ -107,6 +109,7 @@ class TrackConfig:
     n_edge: int = LikelihoodSettings.n_edge
     n_region: int = LikelihoodSettings.n_region
     edge_ksize: int = ObserveParams.edge_ksize
+    device: str = "cpu"
     checkpoint_every: int = 25
 
     def __post_init__(self) -> None:
@@ -116,6 +119,8 @@ class TrackConfig:
             raise InputError(f"unknown filter {self.filter!r}; choose one of {sorted(FILTERS)}", field="filter")
         if self.likelihood not in LIKELIHOODS:
             raise InputError(f"unknown likelihood {self.likelihood!r}; choose one of {sorted(LIKELIHOODS)}", field="likelihood")
+        if self.device not in DEVICES:
+            raise InputError(f"device must be one of {list(DEVICES)}, got {self.device!r}", field="device")
         if self.aggregation not in AGGREGATIONS:
             raise InputError(f"aggregation must be one of {list(AGGREGATIONS)}, got {self.aggregation!r}",
                              field="aggregation")
@@ -445,10 +450,11 @@ def track_sequence(
     rig = sequence.rig.subset(list(views))
     model, state0, residuals = initial_subject(load_preset(config.body), sequence)
     delta = load_delta(model, config.delta_file or None) * config.delta_scale
-    likelihood = LIKELIHOODS[config.likelihood](model, rig, config.likelihood_settings)
+    likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     flt = make_filter(config, model, delta)
     recorder = _Recorder(model)
     extra = dict(init_residuals_mm=residuals, delta=delta, views=np.array(views), fps=np.array(float(sequence.fps)),
+                 likelihood_backend=np.array(likelihood.backend),
                  **subject_arrays(model, config.body))
 
     out.mkdir(parents=True, exist_ok=True)
