@@ -21,6 +21,7 @@ HERE = Path(__file__).parent
 
 
 def test_gpu_kernels_equal_cpu_kernels_on_the_cuda_simulator():
+    pytest.importorskip("numba.cuda", reason="this numba has no CUDA target (install markerless[cuda])")
     env = {**os.environ, "NUMBA_ENABLE_CUDASIM": "1"}
     done = subprocess.run([sys.executable, str(HERE / "cuda_cases.py")], env=env, capture_output=True, text=True,
                           timeout=600)

@@ -330,7 +330,7 @@ def _view_terms(v, Rg, c0, segments, radii, depth_ratios, Rv, tv, Kv, dist, samp
             geo[k, 4] = 0.5 * math.sqrt((su[1] - su[0]) ** 2 + (sw[1] - sw[0]) ** 2)
             last = 2 * (Pe - 1)
             geo[k, 5] = 0.5 * math.sqrt((su[last + 1] - su[last]) ** 2 + (sw[last + 1] - sw[last]) ** 2)
-        out_n[k] += -0.5 * (edge_sum / (sigma_g * sigma_g * Mg) + region_sum / (sigma_r * sigma_r * Nr))
+        out_n[k] += -0.5 * (edge_sum / (sigma_g * sigma_g * Mg) + region_sum / (sigma_r * sigma_r * Nr))  # eq. (3), λ_k of eq. (7)
         if with_coverage:
             geo[k, 0], geo[k, 1] = _pixel(cs[0], cs[1], cs[2], Kv, dist, v)
             geo[k, 2], geo[k, 3] = _pixel(ce[0], ce[1], ce[2], Kv, dist, v)

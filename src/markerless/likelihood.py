@@ -260,6 +260,7 @@ class SilhouetteLikelihood(EdgeRegionLikelihood):
 LIKELIHOODS = {"edge-region": EdgeRegionLikelihood, "silhouette": SilhouetteLikelihood}
 """Likelihoods by the name used in settings and on the command line."""
 
+
 class DeviceWarning(RuntimeWarning):
     """The device asked for cannot be used; the work runs on the CPU instead."""
 
