@@ -34,7 +34,7 @@ from markerless.dynamics import load_delta
 from markerless.filters import make_filter
 from markerless.io.joints_csv import read_joints_csv
 from markerless.io.sequence import open_sequence
-from markerless.likelihood import LIKELIHOODS
+from markerless.likelihood import LIKELIHOODS, FrameScore
 from markerless.mocap import motion_joints
 from markerless.observe import ObserveParams, iter_observations
 from markerless.synth.gait import gait_motion
@@ -65,7 +65,7 @@ def filter_times(seq_path: Path, config: TrackConfig) -> tuple[list[float], floa
     times, evals = [], []
     for _, obs in iter_observations(seq, ObserveParams()):
         t0 = time.perf_counter()
-        step = flt.step(lambda s: lik(s, obs))
+        step = flt.step(FrameScore(lik, obs))
         times.append(time.perf_counter() - t0)
         evals.append(step.n_evaluations)
     return times[1:], float(np.mean(evals))  # the first frame includes the kernels' compilation

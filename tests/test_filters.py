@@ -30,7 +30,9 @@ from markerless.filters import (
     make_filter,
 )
 from markerless.filters.annealing import survival_rate
-from markerless.filters.hpf import aggregate_paper, aggregation_depths, part_depths
+from markerless.body import part_poses
+from markerless.body.kinematics import segment_endpoints
+from markerless.filters.hpf import aggregate_paper, aggregation_depths, limb_masks, part_depths
 from markerless.joints import JOINT_NAMES
 
 
@@ -446,6 +448,60 @@ def test_explore_finds_a_limb_far_outside_the_fine_spread():
             res = flt.step(flat_far)
         final[explore] = abs(res.estimate[TOY.dof_index("arm_flex")] - target[TOY.dof_index("arm_flex")])
     assert final[0.0] > 0.5 and final[0.4] < 0.1
+
+
+def test_limb_masks_are_the_named_subtrees():
+    parts, dofs = limb_masks(DEFAULT, ("l_uarm", "r_thigh"))
+    names = np.array(DEFAULT.part_names)
+    assert set(names[parts[0]]) == {"l_uarm", "l_larm"}
+    assert set(names[parts[1]]) == {"r_thigh", "r_shin", "r_foot"}  # the foot rides on the shin, with no DOF
+    dof_names = np.array(DEFAULT.dof_names)
+    assert set(dof_names[dofs[0]]) == {"l_shoulder_flex", "l_shoulder_abd", "l_shoulder_rot", "l_elbow_flex"}
+    with pytest.raises(InputError, match="unknown parts") as err:
+        limb_masks(DEFAULT, ("l_arm",))
+    assert err.value.field == "explore_limbs"
+
+
+def test_explore_limbs_redraws_whole_arms_onto_the_silhouettes():
+    from markerless.cameras import default_rig
+    from markerless.likelihood import FrameScore, SilhouetteLikelihood
+    from markerless.observe import observe_frame
+    from markerless.outline import render_silhouettes
+
+    truth = default_x0()
+    for name, value in (("l_shoulder_abd", 1.4), ("r_shoulder_abd", 1.2), ("r_elbow_flex", 0.2)):
+        truth[DEFAULT.dof_index(name)] = value  # both arms held out sideways
+    rig = default_rig(3)
+    score = FrameScore(SilhouetteLikelihood(DEFAULT, rig), observe_frame(render_silhouettes(DEFAULT, truth, rig)))
+    folded = truth.copy()
+    for side in ("l", "r"):
+        folded[DEFAULT.dof_index(f"{side}_shoulder_abd")] = 0.0
+        folded[DEFAULT.dof_index(f"{side}_elbow_flex")] = 2.6
+    flt = make("hpf", DEFAULT, load_default_delta(), explore=0.4, explore_limbs=("l_uarm", "r_uarm"))
+    rng = np.random.default_rng(3)
+    y = np.repeat(folded[None], 40, axis=0)
+    flt._explore_limbs(y, score, rng)
+    _, arm_dofs = limb_masks(DEFAULT, ("l_uarm", "r_uarm"))
+    changed = y != folded  # (40, D)
+    assert not changed[:, ~arm_dofs.any(axis=0)].any()  # nothing but the arms moves
+    assert all(changed[i][arm_dofs[0]].all() or changed[i][arm_dofs[1]].all() for i in range(40))  # a whole arm
+    assert ((y >= DEFAULT.lower) & (y <= DEFAULT.upper)).all()
+    R, t = part_poses(DEFAULT, y)
+    start, end = segment_endpoints(DEFAULT, R, t)  # (40, K, 3)
+    right = changed[:, arm_dofs[1]].any(axis=1)  # (40,) the row redrew the right arm
+    arm = np.where(right[:, None], [DEFAULT.part_names.index(p) for p in ("r_uarm", "r_larm")],
+                   [DEFAULT.part_names.index(p) for p in ("l_uarm", "l_larm")])  # (40, 2)
+    ends = np.stack([start, end], axis=2)[np.arange(40)[:, None], arm]  # (40, 2 parts, 2 ends, 3)
+    hits = score.foreground_hits(ends)  # (40, 2, 2): views in which each end lies on the foreground
+    redraw = arm_dofs[right.astype(int)]  # (40, D): the same arm, drawn once, unchecked
+    unchecked = np.where(redraw, rng.uniform(np.where(redraw, DEFAULT.lower, 0), np.where(redraw, DEFAULT.upper, 0)), y)
+    R, t = part_poses(DEFAULT, unchecked)
+    start, end = segment_endpoints(DEFAULT, R, t)
+    unchecked_hits = score.foreground_hits(np.stack([start, end], axis=2)[np.arange(40)[:, None], arm])
+    assert right.any() and not right.all()
+    assert hits.mean() > unchecked_hits.mean() + 0.5  # the checked draws lie on the silhouettes far more often
+    with pytest.raises(TypeError, match="foreground_hits"):
+        flt._explore_limbs(y, score.__call__, rng)
 
 
 # ------------------------------------------------------------------ tracking

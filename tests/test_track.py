@@ -247,6 +247,15 @@ def test_track_device_cuda_without_a_gpu_warns_and_tracks_on_the_cpu(seq, tmp_pa
     assert len(read_joints_csv(out / "joints3d.csv")[0]) == 2
 
 
+def test_explore_limbs_must_name_parts_of_the_model(seq, tmp_path):
+    with pytest.raises(InputError, match="unknown parts") as err:
+        track_sequence(seq, tmp_path / "out", TrackConfig(**SMALL, explore_limbs=("l_arm",)))
+    assert err.value.field == "explore_limbs"
+    with pytest.raises(InputError) as err:
+        TrackConfig(explore_limb_share=1.5)
+    assert err.value.field == "explore_limb_share"
+
+
 def test_track_command_defaults_are_track_config_defaults():
     """`markerless track` without options runs TrackConfig() (the settings docs/tuning.md chose)."""
     config, renamed = TrackConfig(), {"velocity_gain": "A"}
@@ -257,6 +266,8 @@ def test_track_command_defaults_are_track_config_defaults():
         if not hasattr(config, field) or default is None:
             continue  # a command-line-only option (--out, --config, ...) or one without a default
         value = default.value if isinstance(default, enum.Enum) else default
+        if isinstance(getattr(config, field), tuple):  # a comma-separated list on the command line
+            value = tuple(v for v in value.split(",") if v)
         assert value == getattr(config, field), f"--{name.replace('_', '-')} defaults to {value!r}"
         checked.append(field)
     assert {"coarse", "fine", "aggregation", "explore", "feedback", "noise_scale", "fine_rounds"} <= set(checked)

@@ -285,6 +285,10 @@ def track(
                                        "within its limits (paper: 0)."),
     explore_first: bool = typer.Option(True, "--explore-first/--explore-every-round",
                                        help="Hierarchical filter: only the first fine round explores."),
+    explore_limbs: str = typer.Option("", "--explore-limbs",
+                                      help="Hierarchical filter: parts whose whole subtree half the exploring "
+                                           "particles redraw, checked on the silhouettes, e.g. l_uarm,r_uarm "
+                                           "(default: none)."),
     feedback: bool = typer.Option(True, "--feedback/--no-feedback",
                                   help="Hierarchical filter: the estimate joins the next frame's coarse set "
                                        "(paper: no)."),
@@ -319,6 +323,7 @@ def track(
             cfg = TrackConfig(filter=filter.value, coarse=coarse, fine=fine, particles=particles, layers=layers,
                               views=_views(views), seed=seed, likelihood=likelihood.value,
                               aggregation=aggregation.value, explore=explore, explore_first=explore_first, feedback=feedback,
+                              explore_limbs=_views(explore_limbs),
                               start=start, stop=stop,
                               checkpoint_every=checkpoint_every, noise_scale=noise_scale, fine_scale=fine_scale,
                               fine_rounds=fine_rounds, fine_shrink=fine_shrink,

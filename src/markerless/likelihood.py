@@ -257,6 +257,47 @@ class SilhouetteLikelihood(EdgeRegionLikelihood):
     coverage = True
 
 
+def foreground_hits(rig: Rig, masks: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """In how many views each 3D point projects onto the foreground.
+
+    rig: V cameras; masks (V, H, W) bool; points (..., 3) world mm -> (...) int in [0, V].
+    A point behind a camera or outside its image is not on its foreground.
+    """
+    V, H, W = masks.shape
+    uv = np.rint(rig.project(points))  # (V, ..., 2)
+    front = rig.depth(points) > 0  # (V, ...)
+    u = np.where(front, uv[..., 0], -1)
+    v = np.where(front, uv[..., 1], -1)
+    inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    views = np.arange(V).reshape((V,) + (1,) * (u.ndim - 1))
+    hit = inside & masks[views, np.where(inside, v, 0).astype(np.intp), np.where(inside, u, 0).astype(np.intp)]
+    return hit.sum(axis=0)
+
+
+@dataclass(frozen=True)
+class FrameScore:
+    """One frame's likelihood as the filters take it: ``score(states (N, D)) -> LikelihoodResult``.
+
+    It also answers :meth:`foreground_hits`, so that a filter can test proposals against
+    the silhouettes before it spends likelihood evaluations on them (the hierarchical
+    filter's limb exploration).
+    """
+
+    likelihood: EdgeRegionLikelihood
+    obs: Observation
+
+    def __call__(self, states: np.ndarray) -> LikelihoodResult:
+        return self.likelihood(states, self.obs)
+
+    @property
+    def n_views(self) -> int:
+        return int(self.obs.masks.shape[0])
+
+    def foreground_hits(self, points: np.ndarray) -> np.ndarray:
+        """points (..., 3) world mm -> (...) int: in how many views each is on the foreground."""
+        return foreground_hits(self.likelihood.rig, self.obs.masks, points)
+
+
 LIKELIHOODS = {"edge-region": EdgeRegionLikelihood, "silhouette": SilhouetteLikelihood}
 """Likelihoods by the name used in settings and on the command line."""
 

@@ -41,7 +41,7 @@ from markerless.filters.hpf import AGGREGATIONS
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter, read_joints_csv
 from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
-from markerless.likelihood import DEVICES, LIKELIHOODS, LikelihoodSettings, make_likelihood
+from markerless.likelihood import DEVICES, LIKELIHOODS, FrameScore, LikelihoodSettings, make_likelihood
 from markerless.observe import ObserveParams, iter_observations, prefetch
 
 
@@ -54,6 +54,9 @@ class TrackConfig:
     layers: APF layers. aggregation: "paper" | "tree" | "greedy" (hierarchical
     filter). explore: fraction of fine particles with one rotation redrawn
     within its limits (explore_first: in the first fine round only);
+    explore_limbs: parts (e.g. l_uarm, r_uarm) whose whole subtree
+    explore_limb_share of those particles redraw instead, checked on the
+    silhouettes (HPFSettings; default none, docs/tuning.md);
     feedback: X̂(t) joins the coarse set. fine_rounds,
     fine_shrink: see HPFSettings. The defaults (greedy, feedback, 3 fine
     rounds with fine_scale 1.5, A = 0, noise_scale 2, explore 0.4 in the first
@@ -98,6 +101,8 @@ class TrackConfig:
     fine_shrink: float = 0.6
     explore: float = 0.4
     explore_first: bool = True
+    explore_limbs: tuple[str, ...] = ()
+    explore_limb_share: float = 0.5
     views: tuple[str, ...] = ()
     seed: int = 0
     start: int = 0
@@ -135,8 +140,9 @@ class TrackConfig:
                              field="stop")
         if self.edge_ksize < 1 or self.edge_ksize % 2 == 0:
             raise InputError(f"must be an odd positive integer, got {self.edge_ksize}", field="edge_ksize")
-        if not 0 <= self.explore <= 1:
-            raise InputError(f"must be a fraction in [0, 1], got {self.explore}", field="explore")
+        for name in ("explore", "explore_limb_share"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise InputError(f"must be a fraction in [0, 1], got {getattr(self, name)}", field=name)
         for name in ("delta_scale", "sigma_g", "sigma_r", "sigma_m"):
             if not getattr(self, name) > 0:
                 raise InputError(f"must be positive, got {getattr(self, name)}", field=name)
@@ -472,7 +478,7 @@ def track_sequence(
         for f, obs in prefetch(observations):  # the next frame is read while this one is tracked
             empty = int((~obs.masks.any(axis=(1, 2))).sum())  # views where the person is not seen
             t0 = time.perf_counter()
-            step = flt.step(lambda s: likelihood(s, obs))
+            step = flt.step(FrameScore(likelihood, obs))
             dt = time.perf_counter() - t0
             recorder.append(f, step, dt, empty)
             jcsv.write(f, joint_positions(model, step.estimate[None])[0])

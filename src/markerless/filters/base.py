@@ -14,6 +14,10 @@ estimate.  The life of a filter::
         result = flt.step(lambda X: likelihood(X, obs)) # -> StepResult
         estimates.append(result.estimate)
 
+:class:`markerless.likelihood.FrameScore` ``(likelihood, obs)`` is that score, and it
+also answers the silhouette lookups (``foreground_hits``) that the hierarchical
+filter's limb exploration needs (``HPFSettings.explore_limbs``).
+
 The generator given to :meth:`Filter.initialise` is kept and used by every
 step; its state belongs to the caller.  To checkpoint a run, save
 ``flt.get_state()`` (a dict of arrays: particle sets, weights, the previous

@@ -49,8 +49,10 @@ Two further settings are not in the paper: ``explore`` redraws one rotation
 of a fraction of the fine particles uniformly within its limits (the fine
 level of eq. 5 only moves a few δ per frame, and δ learned on walking is far
 below the speed of a fast arm; ``explore_first`` keeps it to the first of
-several fine rounds), and ``feedback`` puts X̂(t) back into the coarse set,
-so that what the fine level found survives to the next frame.
+several fine rounds; ``explore_limbs`` gives part of those rows a whole limb
+instead, drawn until it lies on the silhouettes), and ``feedback`` puts X̂(t)
+back into the coarse set, so that what the fine level found survives to the
+next frame.
 TrackConfig's defaults (``markerless track``) use all three (docs/tuning.md).
 
 The estimate X̂(t) is scored once more, so ``StepResult.log_likelihood`` is
@@ -83,6 +85,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from markerless import kernels
+from markerless.body.kinematics import segment_endpoints
 from markerless.dynamics import grid_shape, predict, quantise
 from markerless.errors import InputError
 from markerless.filters.base import (
@@ -153,6 +157,16 @@ class HPFSettings:
         which one random rotation is redrawn uniformly within its limits
         (within ±π for an unbounded one), so that a limb lost by more than a
         few δ can be found again.
+    explore_limbs, explore_limb_share, explore_tries:
+        Not in the paper (default: no limbs): the parts (e.g. ``("l_uarm",
+        "r_uarm")``) whose subtrees are redrawn whole in ``explore_limb_share``
+        of the exploring rows instead of one rotation: each such row picks one
+        of these limbs and draws all its rotations uniformly within their
+        limits ``explore_tries`` times, keeping a draw whose first two segments
+        lie on the foreground in every view (mask lookups only, no likelihood
+        evaluations). A lost, folded arm needs several rotations to change at
+        once to get out. Needs a score with ``foreground_hits`` and ``n_views``
+        (:class:`markerless.likelihood.FrameScore`).
     """
 
     n_coarse: int = 300
@@ -168,6 +182,9 @@ class HPFSettings:
     feedback: bool = False
     explore: float = 0.0
     explore_first: bool = False
+    explore_limbs: tuple[str, ...] = ()
+    explore_limb_share: float = 0.5
+    explore_tries: int = 16
 
     def __post_init__(self) -> None:
         check_positive_int(self.n_coarse, "n_coarse")
@@ -182,8 +199,12 @@ class HPFSettings:
         check_positive_int(self.fine_rounds, "fine_rounds")
         check_positive_float(self.fine_shrink, "fine_shrink")
         check_positive_float(self.explore, "explore", allow_zero=True)
-        if self.explore > 1:
-            raise InputError(f"must be a fraction in [0, 1], got {self.explore}", field="explore")
+        check_positive_int(self.explore_tries, "explore_tries")
+        for name in ("explore", "explore_limb_share"):
+            value = getattr(self, name)
+            check_positive_float(value, name, allow_zero=True)
+            if value > 1:
+                raise InputError(f"must be a fraction in [0, 1], got {value}", field=name)
         if self.fine_rounds > self.n_fine:
             raise InputError(f"at most n_fine = {self.n_fine} rounds, got {self.fine_rounds}", field="fine_rounds")
 
@@ -236,6 +257,24 @@ def aggregation_depths(model: BodyModel) -> NDArray[np.int64]:
     """
     owns = np.bincount(np.asarray(model.part_of_dof, dtype=np.int64), minlength=model.K) > 0
     return np.where(owns, part_depths(model.parents), -1)
+
+
+def limb_masks(model: BodyModel, heads: tuple[str, ...]) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """The subtree of each named part: ``(L, K)`` its parts, ``(L, D)`` its rotations.
+
+    Raises InputError (field ``explore_limbs``) for a name that is not one of the model's parts.
+    """
+    unknown = [h for h in heads if h not in model.part_names]
+    if unknown:
+        raise InputError(f"unknown parts {unknown}; the model has {list(model.part_names)}", field="explore_limbs")
+    parents = np.asarray(model.parents)
+    parts = np.zeros((len(heads), model.K), dtype=bool)
+    for i, head in enumerate(heads):  # a few limbs of ~10 parts, once per filter
+        parts[i, model.part_names.index(head)] = True
+        for k in range(model.K):  # parents come before their children
+            parts[i, k] |= parents[k] >= 0 and parts[i, parents[k]]
+    dofs = parts[:, model.part_of_dof] & np.asarray(model.is_rotation, bool)[None, :]
+    return parts, dofs
 
 
 def part_depths(parents: ArrayLike) -> NDArray[np.int64]:
@@ -296,6 +335,12 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         self.depth_of_dof = self.depth_of_part[self.part_of_dof]  # (D,)
         self.grid_step = self.settings.grid_scale * self.delta  # (D,) quantisation step
         self.n_cells = grid_shape(self.lower, self.upper, self.grid_step)  # (D,) ⌈(θ_H − θ_L)/δ⌉
+        self.limb_parts, self.limb_dofs = limb_masks(model, self.settings.explore_limbs)  # (L, K), (L, D)
+        # each limb's first two parts (a one-part limb twice): where _explore_limbs looks
+        self.limb_first_parts = np.array([np.resize(np.flatnonzero(p), 2) for p in self.limb_parts],
+                                         dtype=np.int64).reshape(-1, 2)  # (L, 2)
+        parents, offsets, _, dof_kind, dof_axis, dof_part = kernels.model_arrays(model)
+        self._fk_arrays = (parents, offsets, dof_kind, dof_axis, dof_part)
 
     # ------------------------------------------------------------------ step
     def step(self, score: ScoreFn) -> StepResult:
@@ -325,7 +370,10 @@ class HierarchicalParticleFilter(ParticleSetFilter):
             spread = cfg.fine_scale * cfg.fine_shrink**r * self.delta
             y = np.clip(estimate + omega * spread, self.lower, self.upper)  # eq. (5): X̂_c + D ω
             if cfg.explore > 0 and (r == 0 or not cfg.explore_first):
-                self._explore(y, rng)
+                n_wide = int(round(cfg.explore * m))
+                n_limb = int(n_wide * cfg.explore_limb_share) if len(self.limb_parts) else 0
+                self._explore(y[:m - n_limb], n_wide - n_limb, rng)  # rows [m − n_wide, m − n_limb)
+                self._explore_limbs(y[m - n_limb:], score, rng)  # the last n_limb rows
             if r > 0:
                 y[0] = estimate  # later rounds keep the current estimate as a candidate
             fine = self._evaluate(score, y)  # CalcBodyWeight: λ_j, eq. (7)
@@ -368,10 +416,9 @@ class HierarchicalParticleFilter(ParticleSetFilter):
             },
         )
 
-    def _explore(self, y: NDArray[np.float64], rng: np.random.Generator) -> None:
-        """Redraw one rotation of each of the last ``explore · m`` rows of ``y (m, D)``
+    def _explore(self, y: NDArray[np.float64], n_wide: int, rng: np.random.Generator) -> None:
+        """Redraw one rotation of each of the last ``n_wide`` rows of ``y (m, D)``
         (in place): uniformly within its limits, or within ±π of its value if unbounded."""
-        n_wide = int(round(self.settings.explore * len(y)))
         rotations = np.flatnonzero(self.model.is_rotation)  # (R,)
         dof = rotations[rng.integers(0, rotations.size, size=n_wide)]  # (n_wide,)
         rows = np.arange(len(y) - n_wide, len(y))
@@ -379,6 +426,39 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         lo = np.where(np.isfinite(self.lower[dof]), self.lower[dof], value - np.pi)
         hi = np.where(np.isfinite(self.upper[dof]), self.upper[dof], value + np.pi)
         y[rows, dof] = rng.uniform(lo, hi)
+
+    def _explore_limbs(self, y: NDArray[np.float64], score: ScoreFn, rng: np.random.Generator) -> None:
+        """Redraw a whole limb in each row of ``y (n, D)`` (in place), drawn until it lies on the silhouettes.
+
+        Each row picks one of the ``explore_limbs``; its rotations are drawn
+        uniformly within their limits ``explore_tries`` times (T), and the row
+        takes a draw whose limb lies on the foreground in every view (start,
+        middle and end of its first two segments), at random among those;
+        failing that, the draw on the foreground most often. Only the masks are
+        looked up (``score.foreground_hits``): no likelihood evaluations.
+        """
+        n, T = len(y), self.settings.explore_tries
+        if n == 0:
+            return
+        if not hasattr(score, "foreground_hits"):
+            raise TypeError("explore_limbs needs a score with foreground_hits and n_views "
+                            "(markerless.likelihood.FrameScore)")
+        limb = rng.integers(0, len(self.limb_parts), size=n)  # (n,)
+        cand = np.repeat(y, T, axis=0)  # (n·T, D)
+        redraw = np.repeat(self.limb_dofs[limb], T, axis=0)  # (n·T, D)
+        lo, hi = np.where(redraw, self.lower, 0.0), np.where(redraw, self.upper, 0.0)  # limb rotations are bounded
+        cand = np.where(redraw, rng.uniform(lo, hi), cand)
+        R, t = kernels.part_poses(cand, *self._fk_arrays)
+        start, end = segment_endpoints(self.model, R, t)  # (n·T, K, 3)
+        which = np.repeat(self.limb_first_parts[limb], T, axis=0)[..., None]  # (n·T, 2, 1)
+        s0, s1 = np.take_along_axis(start, which, axis=1), np.take_along_axis(end, which, axis=1)  # (n·T, 2, 3)
+        points = np.stack([s0, 0.5 * (s0 + s1), s1], axis=2)  # (n·T, 2, 3, 3)
+        hits = score.foreground_hits(points).reshape(n, T, -1)  # (n, T, 6) views with each point on the foreground
+        consistent = (hits == score.n_views).all(axis=2)  # (n, T)
+        pick = np.where(consistent.any(axis=1),
+                        np.argmax(consistent * rng.random((n, T)), axis=1),  # one consistent draw, at random
+                        np.argmax(hits.sum(axis=2), axis=1))
+        y[:] = cand.reshape(n, T, self.D)[np.arange(n), pick]
 
     def _round_sizes(self) -> list[int]:
         """Fine particles per round: M split as evenly as possible over ``fine_rounds``."""
