@@ -53,7 +53,9 @@ several fine rounds; ``explore_limbs`` gives part of those rows a whole limb
 instead, drawn until it lies on the silhouettes), and ``feedback`` puts X̂(t)
 back into the coarse set, so that what the fine level found survives to the
 next frame.
-TrackConfig's defaults (``markerless track``) use all three (docs/tuning.md).
+TrackConfig's defaults (``markerless track``) use the greedy aggregation,
+``explore`` (in the first round) and ``feedback``; ``explore_limbs`` is opt-in
+(docs/tuning.md).
 
 The estimate X̂(t) is scored once more, so ``StepResult.log_likelihood`` is
 its own; X̂(t) and X̂(t−1) drive the next frame's eq. (2).  The coarse
@@ -431,7 +433,8 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         """Redraw a whole limb in each row of ``y (n, D)`` (in place), drawn until it lies on the silhouettes.
 
         Each row picks one of the ``explore_limbs``; its rotations are drawn
-        uniformly within their limits ``explore_tries`` times (T), and the row
+        uniformly within their limits (within ±π of their value if unbounded)
+        ``explore_tries`` times (T), and the row
         takes a draw whose limb lies on the foreground in every view (start,
         middle and end of its first two segments), at random among those;
         failing that, the draw on the foreground most often. Only the masks are
@@ -446,7 +449,8 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         limb = rng.integers(0, len(self.limb_parts), size=n)  # (n,)
         cand = np.repeat(y, T, axis=0)  # (n·T, D)
         redraw = np.repeat(self.limb_dofs[limb], T, axis=0)  # (n·T, D)
-        lo, hi = np.where(redraw, self.lower, 0.0), np.where(redraw, self.upper, 0.0)  # limb rotations are bounded
+        lo = np.where(redraw, np.where(np.isfinite(self.lower), self.lower, cand - np.pi), 0.0)  # ±π if unbounded
+        hi = np.where(redraw, np.where(np.isfinite(self.upper), self.upper, cand + np.pi), 0.0)
         cand = np.where(redraw, rng.uniform(lo, hi), cand)
         R, t = kernels.part_poses(cand, *self._fk_arrays)
         start, end = segment_endpoints(self.model, R, t)  # (n·T, K, 3)
