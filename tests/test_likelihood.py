@@ -15,6 +15,7 @@ from markerless.likelihood import (
     LikelihoodSettings,
     SilhouetteLikelihood,
     bilinear,
+    foreground_hits,
     foreground_samples,
 )
 from markerless.observe import observe_frame
@@ -200,3 +201,15 @@ def test_frames_scored_in_turn_reuse_buffers_without_mixing_them(model, rig, obs
     np.testing.assert_array_equal(again, first)
     np.testing.assert_array_equal(second, SilhouetteLikelihood(model, rig)(states, other).parts)
     assert first[0].sum() > first[1].sum() and second[1].sum() > second[0].sum()
+
+
+def test_foreground_hits_counts_the_views_that_see_a_point_on_the_silhouette(model, rig, obs, true_state):
+    from markerless.body import joint_positions
+
+    pelvis = joint_positions(model, true_state[None])[0, 0]  # (3,) inside the body in every view
+    behind = rig.centers[0] + (rig.centers[0] - pelvis)  # behind camera 0, away from the person
+    points = np.array([[pelvis, pelvis + [0.0, 0.0, 5000.0], behind]])  # (1, 3, 3)
+    hits = foreground_hits(rig, obs.masks, points)
+    assert hits.shape == (1, 3)
+    assert hits[0, 0] == len(rig) and hits[0, 1] == 0
+    assert hits[0, 2] <= len(rig) - 1  # not on camera 0's foreground, whatever the others see

@@ -235,7 +235,7 @@ class Aggregation(str, Enum):
     greedy = "greedy"
 
 
-def _views(text: str | None) -> tuple[str, ...]:
+def _comma_list(text: str | None) -> tuple[str, ...]:
     return () if not text else tuple(v.strip() for v in text.split(",") if v.strip())
 
 
@@ -321,9 +321,9 @@ def track(
             cfg, _ = TrackConfig.from_toml(config)
         else:
             cfg = TrackConfig(filter=filter.value, coarse=coarse, fine=fine, particles=particles, layers=layers,
-                              views=_views(views), seed=seed, likelihood=likelihood.value,
+                              views=_comma_list(views), seed=seed, likelihood=likelihood.value,
                               aggregation=aggregation.value, explore=explore, explore_first=explore_first, feedback=feedback,
-                              explore_limbs=_views(explore_limbs),
+                              explore_limbs=_comma_list(explore_limbs),
                               start=start, stop=stop,
                               checkpoint_every=checkpoint_every, noise_scale=noise_scale, fine_scale=fine_scale,
                               fine_rounds=fine_rounds, fine_shrink=fine_shrink,
@@ -556,7 +556,7 @@ def import_humaneva_command(
     from markerless.io.humaneva import import_humaneva
 
     with user_errors():
-        import_humaneva(src, out, trial=trial, cameras=_views(cameras) or None, fps=fps, frames=frames,
+        import_humaneva(src, out, trial=trial, cameras=_comma_list(cameras) or None, fps=fps, frames=frames,
                         mode=mode.value, name=name, init_joints=init_joints, groundtruth=groundtruth,
                         overwrite=overwrite)
     console.print(f"wrote [bold]{escape(str(out))}[/]", highlight=False)
