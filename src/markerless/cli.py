@@ -79,9 +79,9 @@ def sequence_warnings() -> Iterator[list[str]]:
 
     A sequence that can be used but not all of it (a damaged frame ends the
     run early, a folder not in ``calibration.toml`` is ignored), or a device
-    that is not there, warns instead of failing; inside this block each such warning is printed once, as
-    ``warning: <message>``, instead of Python's two-line warning with the
-    source file and line. Yields the list of messages printed so far. Other
+    that is not there, warns instead of failing; inside this block each such
+    warning is printed once, as ``warning: <message>``, instead of Python's
+    two-line warning with the source file and line. Yields the list of messages printed so far. Other
     warnings are shown as usual.
     """
     from markerless.io.sequence import SequenceWarning
