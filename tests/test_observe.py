@@ -21,6 +21,7 @@ from markerless.observe import (
     MogParams,
     Observation,
     ObserveParams,
+    PlateForeground,
     clean_mask,
     edge_map,
     edge_normaliser,
@@ -140,8 +141,60 @@ def test_foreground_params_are_validated() -> None:
         ForegroundParams(shadow_min=1.2)
     with pytest.raises(ValueError, match="close_size"):
         MaskCleanup(close_size=-3)
+    with pytest.raises(ValueError, match="window_margin"):
+        ForegroundParams(window_margin=-1)
     with pytest.raises(ValueError, match=r"\(H, W, 3\)"):
         foreground_mask(np.zeros((4, 4, 3), np.uint8), np.zeros((4, 5, 3), np.uint8))
+
+
+def moving_person(seed: int, shifts: list[tuple[int, int]], blob_from: int | None = None
+                  ) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Plate and frames (H, W, 3) uint8 of the polygon person moved by each (dx, dy) in pixels.
+
+    From frame ``blob_from`` on, a 30×30 square of another colour stands in a corner, far from
+    the person and a fifth of its area: the cleanup keeps it as a second component.
+    """
+    rng = np.random.default_rng(seed)
+    background = textured_plate(rng)
+    as_u8 = lambda a: np.clip(np.rint(a + rng.normal(0.0, 3.0, a.shape)), 0, 255).astype(np.uint8)  # noqa: E731
+    frames = []
+    for f, (dx, dy) in enumerate(shifts):
+        mask = np.zeros((H, W), np.uint8)
+        cv2.fillPoly(mask, [PERSON + np.array([dx, dy], np.int32)], 1)
+        image = background.copy()
+        image[mask > 0] = PERSON_BGR
+        if blob_from is not None and f >= blob_from:
+            image[5:35, 5:35] = (200.0, 60.0, 30.0)
+        frames.append(as_u8(image))
+    return as_u8(background), frames
+
+
+def test_plate_foreground_searches_near_the_last_mask_and_equals_the_whole_image() -> None:
+    # 3 px per frame, then jumps of 40 px (the person reaches the window's edge) and of
+    # -100 px (it leaves the window): the whole image is searched again, and every mask
+    # equals the one found on the whole image.
+    shifts = [(3 * f, 0) for f in range(8)] + [(61, 0), (64, 0), (-36, 0), (-33, 2), (-30, 4)]
+    plate, frames = moving_person(0, shifts)
+    windowed, whole = PlateForeground(plate), PlateForeground(plate, ForegroundParams(window_margin=0))
+    for f, image in enumerate(frames):
+        mask = windowed.apply(image)
+        np.testing.assert_array_equal(mask, whole.apply(image), err_msg=f"frame {f}")
+        assert mask.sum() > 4000
+        rows, cols = windowed._window
+        assert (rows.stop - rows.start) * (cols.stop - cols.start) < 0.5 * H * W  # a window, not the image
+
+
+def test_plate_foreground_does_not_look_for_foreground_far_from_the_person() -> None:
+    plate, frames = moving_person(1, [(2 * f, 0) for f in range(4)], blob_from=2)
+    windowed, whole = PlateForeground(plate), PlateForeground(plate, ForegroundParams(window_margin=0))
+    for f, image in enumerate(frames):
+        mask, everything = windowed.apply(image), whole.apply(image)
+        assert everything[10:30, 10:30].all() if f >= 2 else not everything[:40, :40].any()  # kept: a component
+        assert not mask[:40, :40].any()
+        everything[:40, :40] = False
+        np.testing.assert_array_equal(mask, everything)  # and otherwise the same person
+    # A fresh subtractor (or foreground_mask) searches the whole image on its first frame.
+    assert foreground_mask(frames[-1], plate)[10:30, 10:30].all()
 
 
 # ---------------------------------------------------------------- numba path = numpy reference
@@ -151,10 +204,8 @@ def _raw(image: np.ndarray, plate: np.ndarray, params: ForegroundParams, backend
     """(H, W) bool raw foreground (before cleanup) of one backend."""
     img = obs_mod._median_u8(image, params.denoise_ksize)
     ref = obs_mod._median_u8(plate, params.denoise_ksize)
-    raw = (obs_mod._raw_foreground_numba if backend == "numba" else obs_mod._raw_foreground_numpy)(
-        img, ref, params
-    )
-    return raw.astype(bool)
+    gain, test = obs_mod._BACKENDS[backend]
+    return test(img, ref, gain(img, ref, params), params).astype(bool)
 
 
 def near_threshold_pair(seed: int, shape: tuple[int, int] = (96, 128)) -> tuple[np.ndarray, np.ndarray]:
@@ -200,16 +251,6 @@ def test_numba_and_numpy_backends_give_identical_masks(seed: int, params: Foregr
     assert 0 < np.count_nonzero(raw_numba) < raw_numba.size  # the threshold scene is mixed
 
 
-def _gain_numpy(image: np.ndarray, plate: np.ndarray, color_threshold: float) -> np.ndarray:
-    """The reference two-pass subsample gain of foreground_mask, (3,) float32."""
-    img_s = image[::GAIN_STRIDE, ::GAIN_STRIDE].astype(np.float32)
-    plate_s = plate[::GAIN_STRIDE, ::GAIN_STRIDE].astype(np.float32)
-    gain = estimate_gain(img_s, plate_s)
-    params = ForegroundParams(color_threshold=color_threshold)
-    foreground, shadow = obs_mod._classify(img_s, plate_s * gain.astype(np.float32), params)
-    return estimate_gain(img_s, plate_s, valid=~(foreground | shadow)).astype(np.float32)
-
-
 @pytest.mark.parametrize("shape", [(240, 320), (7, 9), (13, 4), (1, 1)])
 def test_subsample_gain_by_counting_equals_numpy_medians(shape: tuple[int, int]) -> None:
     rng = np.random.default_rng(shape[0])
@@ -222,7 +263,7 @@ def test_subsample_gain_by_counting_equals_numpy_medians(shape: tuple[int, int])
             image = rng.integers(0, 256, image.shape, dtype=np.uint8)  # few pixels pass the second test
         gain = foreground_kernels.subsample_gain(image, plate, GAIN_STRIDE, 25.0)
         assert gain.dtype == np.float32
-        np.testing.assert_array_equal(gain, _gain_numpy(image, plate, 25.0))
+        np.testing.assert_array_equal(gain, obs_mod._gain_numpy(image, plate, ForegroundParams()))
         if trial == 1:
             assert gain[2] == 1.0
 

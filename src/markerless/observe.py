@@ -30,7 +30,10 @@ The gain and the per-pixel test run in fused numba kernels, one pass over the
 pixels (:mod:`markerless.foreground_kernels`, ≈ 3 ms per 640×480 view instead
 of ≈ 25 ms); ``foreground_mask(..., backend="numpy")`` is the whole-array
 reference implementation, and gives the same masks. The cleanup labels
-components only inside the foreground's bounding box.
+components only inside the foreground's bounding box. Over a video,
+:class:`PlateForeground` tests and cleans each frame only near the previous
+frame's mask (``ForegroundParams.window_margin``) and searches the whole image
+again whenever the person is not found well inside that window.
 
 **Edge and region maps.** :func:`edge_map` builds the gradient map of paper
 section 2.1.2 from a mask; :func:`region_map` the region map;
@@ -304,6 +307,11 @@ class ForegroundParams:
         pass for shadow).
     cleanup:
         Morphological cleanup of the raw mask (:class:`MaskCleanup`).
+    window_margin:
+        Pixels around the previous frame's mask that :class:`PlateForeground`
+        searches in the next frame (the person moves a few pixels per frame);
+        0 searches the whole image every frame. Default 32. See
+        :meth:`PlateForeground.apply`.
     """
 
     denoise_ksize: int = 3
@@ -314,9 +322,12 @@ class ForegroundParams:
     shadow_min: float = 0.55
     highlight_max: float = 1.3
     cleanup: MaskCleanup = field(default_factory=MaskCleanup)
+    window_margin: int = 32
 
     def __post_init__(self) -> None:
         _check_odd("denoise_ksize", self.denoise_ksize, allow_off=True)
+        if self.window_margin < 0:
+            raise ValueError(f"window_margin must be >= 0, got {self.window_margin}")
         if not 0.0 < self.shadow_min <= 1.0 <= self.highlight_max:
             raise ValueError(
                 "need 0 < shadow_min <= 1 <= highlight_max, "
@@ -405,56 +416,61 @@ GAIN_STRIDE = 4
 Backend = Literal["numba", "numpy"]
 
 
-def _raw_foreground_numpy(img: np.ndarray, plate: np.ndarray, params: ForegroundParams) -> np.ndarray:
-    """Reference path: gain and per-pixel test with whole-array numpy operations.
+def _gain_numpy(img: np.ndarray, plate: np.ndarray, params: ForegroundParams) -> np.ndarray:
+    """Reference path of the global gain: ``img, plate (H, W, 3) uint8`` (denoised) -> (3,) float32.
+
+    The gain is a global statistic: every GAIN_STRIDE-th pixel in each direction
+    (1/16 of them) gives the same medians at a sixteenth of the cost. It is
+    estimated twice, the second time on the pixels that the first judged
+    background.
+    """
+    if not params.gain_compensation:
+        return np.ones(3, np.float32)
+    grid = (slice(None, None, GAIN_STRIDE), slice(None, None, GAIN_STRIDE))
+    img_s, plate_s = img[grid].astype(np.float32), plate[grid].astype(np.float32)
+    gain = estimate_gain(img_s, plate_s)
+    foreground, shadow = _classify(img_s, plate_s * gain.astype(np.float32), params)
+    return estimate_gain(img_s, plate_s, valid=~(foreground | shadow)).astype(np.float32)
+
+
+def _test_numpy(img: np.ndarray, plate: np.ndarray, gain: np.ndarray, params: ForegroundParams) -> np.ndarray:
+    """Reference path of the per-pixel test.
 
     Parameters
     ----------
-    img, plate : (H, W, 3) uint8
-        Denoised frame and plate.
+    img, plate : (h, w, 3) uint8
+        Denoised frame and plate (or the same window of both).
+    gain : (3,) float32
 
     Returns
     -------
-    foreground : (H, W) bool
+    foreground : (h, w) bool
         Before cleanup.
     """
-    img, plate = img.astype(np.float32), plate.astype(np.float32)
-    if params.gain_compensation:
-        # The gain is a global statistic: every GAIN_STRIDE-th pixel in each direction
-        # (1/16 of them) gives the same medians at a sixteenth of the cost.
-        grid = (slice(None, None, GAIN_STRIDE), slice(None, None, GAIN_STRIDE))
-        img_s, plate_s = img[grid], plate[grid]
-        gain = estimate_gain(img_s, plate_s)
-        foreground, shadow = _classify(img_s, plate_s * gain.astype(np.float32), params)
-        gain = estimate_gain(img_s, plate_s, valid=~(foreground | shadow))
-        plate = plate * gain.astype(np.float32)
-    return _classify(img, plate, params)[0]
+    return _classify(img.astype(np.float32), plate.astype(np.float32) * gain, params)[0]
 
 
-def _raw_foreground_numba(img: np.ndarray, plate: np.ndarray, params: ForegroundParams) -> np.ndarray:
-    """Fast path: the same gain and test in fused kernels (:mod:`markerless.foreground_kernels`).
-
-    Parameters
-    ----------
-    img, plate : (H, W, 3) uint8
-        Denoised frame and plate.
-
-    Returns
-    -------
-    foreground : (H, W) uint8
-        1 on the foreground, before cleanup; equal to the reference path's.
-    """
+def _gain_numba(img: np.ndarray, plate: np.ndarray, params: ForegroundParams) -> np.ndarray:
+    """Fast path of :func:`_gain_numpy` (:mod:`markerless.foreground_kernels`); equal to it."""
     from markerless import foreground_kernels as fk
 
-    if params.gain_compensation:
-        gain = fk.subsample_gain(img, plate, GAIN_STRIDE, params.color_threshold)
-    else:
-        gain = np.ones(3, np.float32)
+    if not params.gain_compensation:
+        return np.ones(3, np.float32)
+    return fk.subsample_gain(img, plate, GAIN_STRIDE, params.color_threshold)
+
+
+def _test_numba(img: np.ndarray, plate: np.ndarray, gain: np.ndarray, params: ForegroundParams) -> np.ndarray:
+    """Fast path of :func:`_test_numpy`, one pass over the pixels: (h, w) uint8, 1 on the foreground."""
+    from markerless import foreground_kernels as fk
+
     f32 = np.float32
     return fk.foreground_u8(
-        img, plate, gain, f32(params.color_threshold), f32(params.chroma_floor),
-        f32(params.chroma_ratio), f32(params.shadow_min), f32(params.highlight_max),
+        np.ascontiguousarray(img), np.ascontiguousarray(plate), gain, f32(params.color_threshold),
+        f32(params.chroma_floor), f32(params.chroma_ratio), f32(params.shadow_min), f32(params.highlight_max),
     )
+
+
+_BACKENDS = {"numba": (_gain_numba, _test_numba), "numpy": (_gain_numpy, _test_numpy)}
 
 
 def foreground_mask(
@@ -492,7 +508,10 @@ def foreground_mask(
 
 
 class PlateForeground:
-    """:func:`foreground_mask` for one camera's frames: the plate is denoised once, not per frame.
+    """:func:`foreground_mask` for one camera's frames, in order.
+
+    The plate is denoised once, not per frame, and each frame is searched only
+    near where the person was in the previous one (:meth:`apply`).
 
     Parameters
     ----------
@@ -506,21 +525,60 @@ class PlateForeground:
                  backend: Backend = "numba") -> None:
         if background.ndim != 3 or background.shape[2] != 3:
             raise ValueError(f"the background must be (H, W, 3), got {background.shape}")
-        if backend not in ("numba", "numpy"):
+        if backend not in _BACKENDS:
             raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
         self.params, self.backend = params, backend
         self._plate = _median_u8(background, params.denoise_ksize)
+        self._window: tuple[slice, slice] | None = None  # where to search the next frame
 
     def apply(self, image: np.ndarray) -> np.ndarray:
-        """The foreground of one frame, ``image (H, W, 3) uint8`` BGR -> ``(H, W)`` bool."""
+        """The foreground of the next frame, ``image (H, W, 3) uint8`` BGR -> ``(H, W)`` bool.
+
+        The gain is estimated on the whole image. The per-pixel test and the
+        cleanup run on the previous mask's bounding box grown by
+        ``params.window_margin`` pixels, and on the whole image on the first
+        frame, after an empty mask, and whenever the mask found in the window is
+        empty or reaches the window's edge inside the image. Inside the window
+        the test is pixel for pixel that of the whole image, so the mask is the
+        whole image's, except that foreground far from the person (a second
+        person, a moved object), which the cleanup could have kept as another
+        component, is not looked for.
+        """
         if image.shape != self._plate.shape:
             raise ValueError(
                 f"image and background must both be (H, W, 3); got {image.shape} and {self._plate.shape}"
             )
+        global_gain, _ = _BACKENDS[self.backend]
         img = _median_u8(image, self.params.denoise_ksize)
-        raw_foreground = _raw_foreground_numba if self.backend == "numba" else _raw_foreground_numpy
-        raw = raw_foreground(img, self._plate, self.params)
-        return clean_mask(raw, self.params.cleanup)
+        gain = global_gain(img, self._plate, self.params)
+        mask = None if self._window is None else self._segment(img, gain, self._window)
+        if mask is None:
+            mask = self._segment(img, gain, (slice(0, img.shape[0]), slice(0, img.shape[1])))
+        self._window = self._next_window(mask)
+        return mask
+
+    def _segment(self, img: np.ndarray, gain: np.ndarray, window: tuple[slice, slice]) -> np.ndarray | None:
+        """(H, W) bool mask found in ``window`` of the denoised image, or None if it must be searched wider."""
+        _, test = _BACKENDS[self.backend]
+        found = clean_mask(test(img[window], self._plate[window], gain, self.params), self.params.cleanup)
+        (y, x), (H, W) = (window[0].start, window[1].start), img.shape[:2]
+        h, w = found.shape
+        reaches_edge = ((y > 0 and found[0].any()) or (y + h < H and found[-1].any())
+                        or (x > 0 and found[:, 0].any()) or (x + w < W and found[:, -1].any()))
+        if (h, w) != (H, W) and (reaches_edge or not found.any()):
+            return None
+        mask = np.zeros((H, W), dtype=bool)
+        mask[window] = found
+        return mask
+
+    def _next_window(self, mask: np.ndarray) -> tuple[slice, slice] | None:
+        """The previous mask's bounding box grown by the margin (None: search the whole image)."""
+        margin = self.params.window_margin
+        x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
+        if margin == 0 or w == 0:
+            return None
+        H, W = mask.shape
+        return slice(max(y - margin, 0), min(y + h + margin, H)), slice(max(x - margin, 0), min(x + w + margin, W))
 
 
 @dataclass(frozen=True)
