@@ -184,7 +184,7 @@ def _bilinear(padded, view, u, v):
     """Bilinear lookup in a map with a one-pixel zero border; see likelihood.bilinear.
 
     padded (V, H + 2, W + 2): the map of each view inside a border of zeros
-    (:func:`pad_maps`), so that every clamped lookup is in bounds.
+    (``observe.Observation.padded_maps``), so that every clamped lookup is in bounds.
     """
     H, W = padded.shape[1] - 2, padded.shape[2] - 2
     u = min(max(u + 1.0, 0.0), W + 1.0)
@@ -243,20 +243,6 @@ def _charge_uncovered(geo, K, pu, pv, n_q, charge, near_d2, near_w2, near_k, out
     for q in range(n_q):
         if near_d2[q] >= near_w2[q]:
             out_n[near_k[q]] += charge
-
-
-def pad_maps(maps: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """(V, H, W) -> (V, H + 2, W + 2) float32 with a zero border: samples outside the image read 0.
-
-    ``out``: an earlier result to refill (only its interior is written, so its border is
-    still zero), which saves allocating and zeroing 5 MB per frame; a new array if it is
-    None or of another shape.
-    """
-    shape = (maps.shape[0], maps.shape[1] + 2, maps.shape[2] + 2)
-    if out is None or out.shape != shape or out.dtype != np.float32:
-        out = np.zeros(shape, dtype=np.float32)
-    out[:, 1:-1, 1:-1] = maps
-    return out
 
 
 @nb.njit(**_SERIAL)
@@ -359,7 +345,7 @@ def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, sta
     ``starts``, ``segments``, ``radii`` and ``depth_ratios`` are the parts' cones (:func:`shape_arrays`);
     ``sample_s``, ``sample_q`` (S,) a part's samples (:func:`sample_layout`), the first
     ``2 Pe`` of them on its contour; ``edges`` and ``regions`` are the maps with a zero
-    border (:func:`pad_maps`); ``pixels_u``, ``pixels_v`` (V, Q) the coverage pixels'
+    border (``observe.Observation.padded_maps``); ``pixels_u``, ``pixels_v`` (V, Q) the coverage pixels'
     coordinates, of which the first ``n_pixels[v]`` are used in view v.
 
     See :func:`markerless.likelihood.edge_region_terms` and

@@ -230,9 +230,8 @@ class EdgeRegionLikelihood:
             pixels = foreground_samples(obs.masks, s.n_coverage) if self.coverage else np.zeros((len(self.rig), 0, 2))
             n_pixels = np.isfinite(pixels[..., 0]).sum(axis=1).astype(np.int64)  # valid rows come first
             pixels = np.nan_to_num(pixels)
-            old = (None, None, None) if self._frame is None else self._frame  # refill the last frame's buffers
-            self._frame = (obs, kernels.pad_maps(obs.edges, old[1]), kernels.pad_maps(obs.regions, old[2]),
-                           np.ascontiguousarray(pixels[..., 0]), np.ascontiguousarray(pixels[..., 1]), n_pixels)
+            self._frame = (obs, *obs.padded_maps(), np.ascontiguousarray(pixels[..., 0]),
+                           np.ascontiguousarray(pixels[..., 1]), n_pixels)
             if self.backend == "cuda":
                 self._gpu.set_frame(*self._frame[1:])
         states = np.ascontiguousarray(states, dtype=np.float64)

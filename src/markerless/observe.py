@@ -744,12 +744,17 @@ def edge_map(
         raise ValueError(f"mask must be (H, W) or (V, H, W), got {mask.shape}")
     views = np.ascontiguousarray(mask[None] if mask.ndim == 2 else mask)
     edges = np.zeros(views.shape, dtype=np.float32)
-    scale = edge_normaliser(ksize, sigma) if normalise else None
-    for v in range(views.shape[0]):  # one view at a time, each on its own box
-        box = _edge_box(views[v], ksize)
-        if box is not None:
-            edges[v][box] = _edge_map_box(np.ascontiguousarray(views[v][box]), ksize, sigma, scale)
+    _fill_edge_maps(views, edges, ksize, sigma, normalise)
     return edges[0] if mask.ndim == 2 else edges
+
+
+def _fill_edge_maps(masks: np.ndarray, out: np.ndarray, ksize: int, sigma: float, normalise: bool) -> None:
+    """Write the edge maps of ``masks (V, H, W)`` bool into ``out (V, H, W)`` float32, zeros outside each box."""
+    scale = edge_normaliser(ksize, sigma) if normalise else None
+    for v in range(masks.shape[0]):  # one view at a time, each on its own box
+        box = _edge_box(masks[v], ksize)
+        if box is not None:
+            out[v][box] = _edge_map_box(np.ascontiguousarray(masks[v][box]), ksize, sigma, scale)
 
 
 def _edge_box(mask: np.ndarray, ksize: int) -> tuple[slice, slice] | None:
@@ -819,11 +824,19 @@ class Observation:
         Gradient maps (:func:`edge_map`), in [0, 1].
     regions : (V, H, W) float32
         Region maps (:func:`region_map`).
+    padded : tuple of two (V, H + 2, W + 2) float32, optional
+        ``edges`` and ``regions`` inside a one-pixel border of zeros, as the
+        likelihood kernels read them (a sample outside the image reads 0,
+        without a test). :func:`observe_frame` computes the maps inside these
+        arrays, so ``edges`` and ``regions`` are views of them and no copy is
+        made; otherwise :meth:`padded_maps` makes them on first use. The maps
+        are not to be changed after that.
     """
 
     masks: np.ndarray
     edges: np.ndarray
     regions: np.ndarray
+    padded: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     @property
     def n_views(self) -> int:
@@ -835,11 +848,26 @@ class Observation:
         """``(width, height)``."""
         return int(self.masks.shape[2]), int(self.masks.shape[1])
 
+    def padded_maps(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(edges, regions)``, each (V, H + 2, W + 2) float32 with a zero border."""
+        if self.padded is None:
+            self.padded = (_zero_border(self.edges), _zero_border(self.regions))
+        return self.padded
+
+
+def _zero_border(maps: np.ndarray) -> np.ndarray:
+    """(V, H, W) -> (V, H + 2, W + 2) float32: the maps inside a one-pixel border of zeros."""
+    out = np.zeros((maps.shape[0], maps.shape[1] + 2, maps.shape[2] + 2), dtype=np.float32)
+    out[:, 1:-1, 1:-1] = maps
+    return out
+
 
 def observe_frame(
     masks: np.ndarray, edge_ksize: int = 13, edge_sigma: float = 0.0, region_blur: int = 0
 ) -> Observation:
     """Edge and region maps of one frame's masks.
+
+    The maps are computed inside zero-bordered arrays (:attr:`Observation.padded`).
 
     Parameters
     ----------
@@ -854,14 +882,17 @@ def observe_frame(
     -------
     Observation
     """
-    masks = np.asarray(masks, dtype=bool)
+    masks = np.ascontiguousarray(masks, dtype=bool)
     if masks.ndim != 3:
         raise ValueError(f"masks must be (V, H, W), got {masks.shape}")
-    return Observation(
-        masks=masks,
-        edges=edge_map(masks, edge_ksize, edge_sigma),
-        regions=region_map(masks, region_blur),
-    )
+    _check_odd("edge_ksize", edge_ksize, allow_off=False)
+    _check_odd("region_blur", region_blur, allow_off=True)
+    V, H, W = masks.shape
+    padded = (np.zeros((V, H + 2, W + 2), np.float32), np.zeros((V, H + 2, W + 2), np.float32))
+    edges, regions = (p[:, 1:-1, 1:-1] for p in padded)
+    _fill_edge_maps(masks, edges, edge_ksize, edge_sigma, normalise=True)
+    regions[...] = region_map(masks, region_blur) if region_blur > 1 else masks
+    return Observation(masks=masks, edges=edges, regions=regions, padded=padded)
 
 
 @dataclass(frozen=True)
