@@ -509,6 +509,21 @@ def test_observe_frame() -> None:
         observe_frame(half_plane())
 
 
+def test_observation_maps_lie_inside_zero_borders_without_a_copy() -> None:
+    masks = np.stack([half_plane(), np.ones((40, 60), bool)])  # the second touches the image border
+    built = observe_frame(masks, region_blur=3)
+    given = Observation(masks=built.masks, edges=built.edges.copy(), regions=built.regions.copy())
+    for obs in (built, given):
+        for padded, interior in zip(obs.padded_maps(), (obs.edges, obs.regions)):
+            assert padded.shape == (2, 42, 62) and padded.dtype == np.float32 and padded.flags.c_contiguous
+            np.testing.assert_array_equal(padded[:, 1:-1, 1:-1], interior)
+            interior_zeroed = padded.copy()
+            interior_zeroed[:, 1:-1, 1:-1] = 0
+            assert not interior_zeroed.any()  # the border is zero
+    assert all(np.shares_memory(p, m) for p, m in zip(built.padded_maps(), (built.edges, built.regions)))
+    assert given.padded_maps() is given.padded_maps()  # made once
+
+
 def test_mask_iou() -> None:
     a = np.zeros((4, 5), bool)
     b = np.zeros((4, 5), bool)
