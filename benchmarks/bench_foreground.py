@@ -4,12 +4,14 @@
     python benchmarks/bench_foreground.py --timing [--calls 40] [--record]
 
 Renders the built-in walk with exact masks and the default image noise, brightness
-drift and shadows, then compares ``observe.foreground_mask`` (against the background
-plates) with the exact masks, per frame and camera.
+drift and shadows, then compares the masks of background subtraction against the plates
+(``observe.PlateForeground``, frames in order, as tracking runs it) with the exact masks,
+per frame and camera.
 
 ``--timing`` instead times one 640×480 view, step by step, for both backends (numba
 kernels and the numpy reference), the calls of the two interleaved so that they see the
-same machine load, then the whole image side of tracking from video (decoding four
+same machine load, then ``PlateForeground`` over 120 frames in order for several
+search-window margins (``ForegroundParams.window_margin``), then the whole image side of tracking from video (decoding four
 looping mp4s, background subtraction, edge and region maps: ``observe.iter_observations``
 over the sequence of ``bench_memory.py``); ``--record`` appends the table to
 docs/performance.md.
@@ -104,6 +106,35 @@ def image_side_rate(frames: int = 120, repeats: int = 3) -> list[float]:
     return rates
 
 
+def window_timing(frames: int = 120, margins: tuple[int, ...] = (0, 16, 32, 64)) -> list[str]:
+    """ms per view of ``PlateForeground`` over the walk's frames in order, for each search-window margin.
+
+    Also counts the pixels whose mask differs from the whole-image search (margin 0).
+    """
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "walk"
+        synthesize(motion_joints(gait_motion(n_frames=frames, fps=60.0)), 60.0, path, default_rig(4),
+                   SynthSettings(masks="none", seed=0), name="walk", rng=np.random.default_rng(0))
+        seq = open_sequence(path)
+        images = [[seq.read_frame(cam, f) for f in range(frames)] for cam in seq.camera_names]
+        plates = [seq.read_background(cam) for cam in seq.camera_names]
+    lines, reference = [], None
+    for margin in margins:
+        masks, elapsed = [], 0.0
+        for plate, views in zip(plates, images):
+            subtractor = ob.PlateForeground(plate, ForegroundParams(window_margin=margin))
+            subtractor.apply(views[0])  # compiles / warms up; the search starts again below
+            subtractor = ob.PlateForeground(plate, ForegroundParams(window_margin=margin))
+            t0 = time.perf_counter()
+            masks += [subtractor.apply(image) for image in views]
+            elapsed += time.perf_counter() - t0
+        reference = masks if reference is None else reference
+        differ = sum(int(np.count_nonzero(a != b)) for a, b in zip(masks, reference))
+        lines.append(f"window margin {margin:3d} px: {1e3 * elapsed / len(masks):.2f} ms per view "
+                     f"({len(masks)} views in order), {differ} pixels differ from the whole-image search")
+    return lines
+
+
 def _edge_maps_whole_stack(masks: np.ndarray, ksize: int) -> np.ndarray:
     """observe.edge_map as it was: the (V, H, W) stack transposed to (H, W, V), filtered whole."""
     channels = np.ascontiguousarray(np.moveaxis(masks.astype(np.uint8), 0, -1))
@@ -155,6 +186,8 @@ def timing(calls: int, record: bool) -> None:
     print(f"median (interquartile range) over {calls} calls")
     for r in [header] + rows:
         print(" | ".join(f"{c:38s}" if j == 0 else f"{c:22s}" for j, c in enumerate(r)))
+    for line in window_timing():
+        print(line)
     rates = image_side_rate()
     side = (f"Image side from video (4 mp4s, 640×480: decode, subtraction, edge and region maps; no filter): "
             f"{', '.join(f'{r:.1f}' for r in rates)} frames/s.")
@@ -187,10 +220,10 @@ def main() -> None:
             synthesize(joints, 60.0, path, default_rig(4), SynthSettings(masks="exact", seed=seed), name="walk",
                        rng=np.random.default_rng(seed))
             seq = open_sequence(path)
-            plates = {cam: seq.read_background(cam) for cam in seq.camera_names}
-            for (f, images), (_, masks) in zip(seq.iter_frames(), seq.iter_masks()):
+            subtractors = {cam: ob.PlateForeground(seq.read_background(cam)) for cam in seq.camera_names}
+            for (f, images), (_, masks) in zip(seq.iter_frames(), seq.iter_masks()):  # in order, as tracking
                 for cam, image, mask in zip(seq.camera_names, images, masks):
-                    ious.append(mask_iou(foreground_mask(image, plates[cam], ForegroundParams()), mask))
+                    ious.append(mask_iou(subtractors[cam].apply(image), mask))
     ious = np.array(ious)
     print(machine())
     print(f"{len(ious)} masks ({args.frames} frames × 4 cameras × seeds {args.seeds}): "
