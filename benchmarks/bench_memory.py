@@ -6,8 +6,9 @@ Renders 60 frames of the built-in walk (4 cameras, 640×480), writes one mp4 vid
 camera that repeats them (forwards, then backwards, so the motion stays continuous) up to
 ``--frames``, drops the masks so that the tracker does background subtraction on decoded
 video, tracks the whole thing with the default hierarchical filter, and prints the
-resident set size (RSS) after 100 frames and at the end, the growth per frame and its
-extrapolation to a 10-minute, 60 fps recording (36,000 frames).
+resident set size (RSS) after 100 frames, half-way and at the end, the growth per frame over
+the second half (the first frames include the allocator's warm-up) and its extrapolation to a
+10-minute, 60 fps recording (36,000 frames).
 """
 
 from __future__ import annotations
@@ -64,25 +65,29 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=1500)
     args = parser.parse_args()
+    if args.frames <= 200:
+        parser.error("--frames must be more than 200 (RSS is read after frame 100, half-way and at the end)")
     with tempfile.TemporaryDirectory() as tmp:
         seq = make_video_sequence(Path(tmp), args.frames)
         marks: dict[int, float] = {}
+        mid, last = args.frames // 2, args.frames - 1
 
         def progress(f, n, fps, ll):
-            if f in (100, args.frames - 1):
+            if f in (100, mid, last):
                 marks[f] = rss_mb()
 
         t0 = time.perf_counter()
         track_sequence(seq, Path(tmp) / "out", TrackConfig(), progress=progress)
         seconds = time.perf_counter() - t0
-    early, late = marks[100], marks[args.frames - 1]
-    growth = max(late - early, 0.0) / (args.frames - 101)  # MB per frame; none if RSS fell
+    early, late = marks[100], marks[last]
+    # Growth over the second half only: the first frames include the allocator's warm-up.
+    growth = max(late - marks[mid], 0.0) / max(last - mid, 1)  # MB per frame; none if RSS fell
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux -> MB
     print(machine())
     print(f"{args.frames} frames from 4 mp4 videos with background subtraction, {args.frames / seconds:.1f} frames/s")
-    print(f"RSS after 100 frames {early:.0f} MB, at the end {late:.0f} MB, peak {peak:.0f} MB; growth "
-          f"{growth * 1024:.1f} kB per frame, extrapolated to 36,000 frames: {late + growth * (36_000 - args.frames):.0f} MB")
-
+    print(f"RSS after 100 frames {early:.0f} MB, after {mid} {marks[mid]:.0f} MB, at the end {late:.0f} MB, peak "
+          f"{peak:.0f} MB; growth over the second half {growth * 1024:.1f} kB per frame, extrapolated to 36,000 "
+          f"frames: {late + growth * (36_000 - args.frames):.0f} MB")
 
 if __name__ == "__main__":
     main()
