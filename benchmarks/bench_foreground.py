@@ -11,10 +11,10 @@ per frame and camera.
 ``--timing`` instead times one 640×480 view, step by step, for both backends (numba
 kernels and the numpy reference), the calls of the two interleaved so that they see the
 same machine load, then ``PlateForeground`` over 120 frames in order for several
-search-window margins (``ForegroundParams.window_margin``), then the whole image side of tracking from video (decoding four
-looping mp4s, background subtraction, edge and region maps: ``observe.iter_observations``
-over the sequence of ``bench_memory.py``); ``--record`` appends the table to
-docs/performance.md.
+search-window margins (``ForegroundParams.window_margin``), then the whole image side of
+tracking from video (decoding four looping mp4s, background subtraction, edge and region
+maps: ``observe.iter_observations`` over the sequence of ``bench_memory.py``); ``--record``
+appends the table to docs/performance.md.
 """
 
 from __future__ import annotations
