@@ -81,8 +81,8 @@ def sequence_warnings() -> Iterator[list[str]]:
     run early, a folder not in ``calibration.toml`` is ignored), or a device
     that is not there, warns instead of failing; inside this block each such
     warning is printed once, as ``warning: <message>``, instead of Python's
-    two-line warning with the source file and line. Yields the list of messages printed so far. Other
-    warnings are shown as usual.
+    two-line warning with the source file and line. Yields the list of
+    messages printed so far. Other warnings are shown as usual.
     """
     from markerless.io.sequence import SequenceWarning
     from markerless.likelihood import DeviceWarning

@@ -200,7 +200,6 @@ class HPFSettings:
         check_bool(self.feedback, "feedback")
         check_positive_int(self.fine_rounds, "fine_rounds")
         check_positive_float(self.fine_shrink, "fine_shrink")
-        check_positive_float(self.explore, "explore", allow_zero=True)
         check_positive_int(self.explore_tries, "explore_tries")
         for name in ("explore", "explore_limb_share"):
             value = getattr(self, name)
@@ -277,6 +276,15 @@ def limb_masks(model: BodyModel, heads: tuple[str, ...]) -> tuple[NDArray[np.boo
             parts[i, k] |= parents[k] >= 0 and parts[i, parents[k]]
     dofs = parts[:, model.part_of_dof] & np.asarray(model.is_rotation, bool)[None, :]
     return parts, dofs
+
+
+def redraw_range(value: NDArray[np.float64], lower: NDArray[np.float64], upper: NDArray[np.float64]
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Where exploration redraws a DOF uniformly: its limits, or ±π around ``value`` where unbounded.
+
+    All three arrays broadcast together (e.g. ``(n, D)`` values against ``(D,)`` limits).
+    """
+    return (np.where(np.isfinite(lower), lower, value - np.pi), np.where(np.isfinite(upper), upper, value + np.pi))
 
 
 def part_depths(parents: ArrayLike) -> NDArray[np.int64]:
@@ -424,21 +432,18 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         rotations = np.flatnonzero(self.model.is_rotation)  # (R,)
         dof = rotations[rng.integers(0, rotations.size, size=n_wide)]  # (n_wide,)
         rows = np.arange(len(y) - n_wide, len(y))
-        value = y[rows, dof]
-        lo = np.where(np.isfinite(self.lower[dof]), self.lower[dof], value - np.pi)
-        hi = np.where(np.isfinite(self.upper[dof]), self.upper[dof], value + np.pi)
-        y[rows, dof] = rng.uniform(lo, hi)
+        y[rows, dof] = rng.uniform(*redraw_range(y[rows, dof], self.lower[dof], self.upper[dof]))
 
     def _explore_limbs(self, y: NDArray[np.float64], score: ScoreFn, rng: np.random.Generator) -> None:
         """Redraw a whole limb in each row of ``y (n, D)`` (in place), drawn until it lies on the silhouettes.
 
         Each row picks one of the ``explore_limbs``; its rotations are drawn
         uniformly within their limits (within ±π of their value if unbounded)
-        ``explore_tries`` times (T), and the row
-        takes a draw whose limb lies on the foreground in every view (start,
-        middle and end of its first two segments), at random among those;
-        failing that, the draw on the foreground most often. Only the masks are
-        looked up (``score.foreground_hits``): no likelihood evaluations.
+        ``explore_tries`` times (T), and the row takes a draw whose limb lies
+        on the foreground in every view (start, middle and end of its first two
+        segments), at random among those; failing that, the draw on the
+        foreground most often. Only the masks are looked up
+        (``score.foreground_hits``): no likelihood evaluations.
         """
         n, T = len(y), self.settings.explore_tries
         if n == 0:
@@ -449,8 +454,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         limb = rng.integers(0, len(self.limb_parts), size=n)  # (n,)
         cand = np.repeat(y, T, axis=0)  # (n·T, D)
         redraw = np.repeat(self.limb_dofs[limb], T, axis=0)  # (n·T, D)
-        lo = np.where(redraw, np.where(np.isfinite(self.lower), self.lower, cand - np.pi), 0.0)  # ±π if unbounded
-        hi = np.where(redraw, np.where(np.isfinite(self.upper), self.upper, cand + np.pi), 0.0)
+        lo, hi = (np.where(redraw, b, 0.0) for b in redraw_range(cand, self.lower, self.upper))
         cand = np.where(redraw, rng.uniform(lo, hi), cand)
         R, t = kernels.part_poses(cand, *self._fk_arrays)
         start, end = segment_endpoints(self.model, R, t)  # (n·T, K, 3)
