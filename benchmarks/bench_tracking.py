@@ -41,7 +41,7 @@ from markerless.synth.gait import gait_motion
 from markerless.synth.sequence import SynthSettings, synthesize
 from markerless.track import TrackConfig, track_sequence
 
-PAPER = dict(aggregation="paper", explore=0.0, feedback=False, fine_rounds=1, fine_scale=1.0, A=0.2)  # Algorithm 1
+PAPER = dict(aggregation="paper", explore=0.0, limb_search=0.0, feedback=False, fine_rounds=1, fine_scale=1.0, A=0.2)  # Algorithm 1
 FILTERS = {
     "hpf 300+500 (default: greedy, 3 fine rounds, feedback)": TrackConfig(),
     "hpf 300+500 default, edge-region": TrackConfig(likelihood="edge-region"),

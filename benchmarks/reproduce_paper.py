@@ -208,9 +208,17 @@ def tree_passes() -> int:
     return 1 + int(aggregation_depths(load_preset("default")).max())
 
 
-PAPER_RULES = {"aggregation": "paper", "explore": 0.0, "feedback": False, "fine_rounds": 1, "fine_scale": 1.0, "A": 0.2}
-"""The hierarchical filter's Algorithm 1 as written: eq. (8) aggregation, no exploration, no feedback, one fine
-round with D = diag(δ), A = 0.2 (the noise scale stays TrackConfig's)."""
+def limb_search_text(config) -> str:
+    """How results.md names the limb search of a TrackConfig."""
+    if not config.limb_search:
+        return "no limb search"
+    return (f"limb search {config.limb_search:g} of the fine particles on {', '.join(config.search_limbs)} "
+            f"with at least {config.search_min_views} views")
+
+
+PAPER_RULES = {"aggregation": "paper", "explore": 0.0, "limb_search": 0.0, "feedback": False, "fine_rounds": 1, "fine_scale": 1.0, "A": 0.2}
+"""The hierarchical filter's Algorithm 1 as written: eq. (8) aggregation, no exploration, no limb search, no
+feedback, one fine round with D = diag(δ), A = 0.2 (the noise scale stays TrackConfig's)."""
 
 
 def other_hpf(base: TrackConfig) -> tuple[str, dict]:
@@ -909,7 +917,8 @@ class Report:
         add(md_table(["sequence", "clip", "action", "set", "frames", "segment", "rig radius mm", "render seed"], seq_rows) + "\n")
         add(f"Filter settings are `TrackConfig`'s defaults at the time of the run (A = {default.A}, noise_scale = "
             f"{default.noise_scale}, fine_scale = {default.fine_scale}, fine_rounds = {default.fine_rounds}, fine_shrink = "
-            f"{default.fine_shrink}, explore = {default.explore:g}{' (first fine round)' if default.explore_first else ''}, grid_scale = {default.grid_scale}, delta_scale = "
+            f"{default.fine_shrink}, explore = {default.explore:g}{' (first fine round)' if default.explore_first else ''}, "
+            f"{limb_search_text(default)}, grid_scale = {default.grid_scale}, delta_scale = "
             f"{default.delta_scale}, σ_g = {default.sigma_g}, σ_r = {default.sigma_r}, σ_m = {default.sigma_m}, "
             f"gradient map {default.edge_ksize}×{default.edge_ksize} (the paper's: 5×5), "
             f"default aggregation {default.aggregation!r}, default likelihood {default.likelihood!r}), except where a "
@@ -952,11 +961,12 @@ class Report:
         add("## Beyond the paper: equal likelihood evaluations per frame\n")
         add(f"The reference is the hierarchical filter at `TrackConfig`'s default budget ({default.coarse} + "
             f"{default.fine}, aggregation `{default.aggregation}`, {default.fine_rounds} fine rounds from D = "
-            f"{default.fine_scale:g} · diag(δ), A = {default.A:g}, exploration {default.explore:g}{' in the first round' if default.explore_first else ''}, feedback "
+            f"{default.fine_scale:g} · diag(δ), A = {default.A:g}, exploration {default.explore:g}{' in the first round' if default.explore_first else ''}, "
+            f"{limb_search_text(default)}, feedback "
             f"{'on' if default.feedback else 'off'}). For each sequence, views and likelihood, its measured "
             "evaluations per frame E (mean over seeds) set Condensation's N = E, the APF's N = E / "
             f"{default.layers} per layer ({default.layers} layers) and, for `{other_hpf(default)[0]}` (the paper's "
-            "Algorithm 1 as written: eq. 8, one fine round, D = diag(δ), A = 0.2, no exploration, no feedback), "
+            "Algorithm 1 as written: eq. 8, one fine round, D = diag(δ), A = 0.2, no exploration, no limb search, no feedback), "
             "M = (E − U − 1) / "
             "passes (U: distinct coarse states per frame; the tree rule scores the fine set once per tree depth). "
             f"{self.scope('test')}.\n")

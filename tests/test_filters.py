@@ -30,7 +30,7 @@ from markerless.filters import (
     make_filter,
 )
 from markerless.filters.annealing import survival_rate
-from markerless.body import part_poses
+from markerless.body import joint_positions, part_poses
 from markerless.body.kinematics import segment_endpoints
 from markerless.filters.hpf import aggregate_paper, aggregation_depths, limb_masks, part_depths
 from markerless.joints import JOINT_NAMES
@@ -462,7 +462,8 @@ def test_limb_masks_are_the_named_subtrees():
     assert err.value.field == "explore_limbs"
 
 
-def test_explore_limbs_redraws_whole_arms_onto_the_silhouettes():
+def _arms_out_frame():
+    """Both arms held out sideways, seen by 3 cameras; the same pose with both arms folded down."""
     from markerless.cameras import default_rig
     from markerless.likelihood import FrameScore, SilhouetteLikelihood
     from markerless.observe import observe_frame
@@ -470,13 +471,18 @@ def test_explore_limbs_redraws_whole_arms_onto_the_silhouettes():
 
     truth = default_x0()
     for name, value in (("l_shoulder_abd", 1.4), ("r_shoulder_abd", 1.2), ("r_elbow_flex", 0.2)):
-        truth[DEFAULT.dof_index(name)] = value  # both arms held out sideways
+        truth[DEFAULT.dof_index(name)] = value
     rig = default_rig(3)
     score = FrameScore(SilhouetteLikelihood(DEFAULT, rig), observe_frame(render_silhouettes(DEFAULT, truth, rig)))
     folded = truth.copy()
     for side in ("l", "r"):
         folded[DEFAULT.dof_index(f"{side}_shoulder_abd")] = 0.0
         folded[DEFAULT.dof_index(f"{side}_elbow_flex")] = 2.6
+    return truth, folded, score
+
+
+def test_explore_limbs_redraws_whole_arms_onto_the_silhouettes():
+    _, folded, score = _arms_out_frame()
     flt = make("hpf", DEFAULT, load_default_delta(), explore=0.4, explore_limbs=("l_uarm", "r_uarm"))
     rng = np.random.default_rng(3)
     y = np.repeat(folded[None], 40, axis=0)
@@ -502,6 +508,63 @@ def test_explore_limbs_redraws_whole_arms_onto_the_silhouettes():
     assert hits.mean() > unchecked_hits.mean() + 0.5  # the checked draws lie on the silhouettes far more often
     with pytest.raises(TypeError, match="foreground_hits"):
         flt._explore_limbs(y, score.__call__, rng)
+
+
+def _wrist_errors(states, truth):
+    """(N, 2) distance of the left and right wrists of states (N, D) from the truth's, mm."""
+    wrists = [JOINT_NAMES.index("l_wrist"), JOINT_NAMES.index("r_wrist")]
+    j, t = joint_positions(DEFAULT, states)[:, wrists], joint_positions(DEFAULT, truth[None])[:, wrists]
+    return np.linalg.norm(j - t, axis=-1)
+
+
+def test_limb_search_finds_lost_arms_and_moves_nothing_else():
+    truth, folded, score = _arms_out_frame()
+    flt = make("hpf", DEFAULT, load_default_delta(), aggregation="greedy", search_limbs=("l_uarm", "r_uarm"),
+               limb_search=0.4)
+    assert flt.settings.search_draws == 100 and flt.settings.n_search == 200  # 0.4 · 500 over 2 limbs
+    l_folded = float(score(folded[None]).total[0])
+    x, lx = flt._search_limbs(score, folded, l_folded, np.random.default_rng(2))
+    _, arm_dofs = limb_masks(DEFAULT, ("l_uarm", "r_uarm"))
+    assert not (x != folded)[~arm_dofs.any(axis=0)].any()  # only the arms' rotations move
+    assert (x != folded)[arm_dofs[0]].all() and (x != folded)[arm_dofs[1]].all()  # both arms were replaced
+    assert lx == float(score(x[None]).total[0]) > l_folded + 1.0  # its log-likelihood, and far better
+    assert (_wrist_errors(x[None], truth) < _wrist_errors(folded[None], truth)).all()  # both wrists nearer
+    assert ((x >= DEFAULT.lower) & (x <= DEFAULT.upper)).all()
+    held, l_held = flt._search_limbs(score, truth, float(score(truth[None]).total[0]), np.random.default_rng(2))
+    assert np.array_equal(held, truth)  # no draw beats the true arms: the estimate is kept
+
+
+def test_limb_search_step_keeps_the_budget_and_recovers_folded_arms():
+    truth, folded, score = _arms_out_frame()
+    delta = load_default_delta()
+    results = {}
+    for share in (0.0, 0.4):
+        flt = make("hpf", DEFAULT, delta, n_coarse=60, n_fine=200, aggregation="greedy", fine_rounds=3,
+                   search_limbs=("l_uarm", "r_uarm"), limb_search=share)
+        flt.initialise(folded, np.random.default_rng(4))
+        rec = Recorder(score)
+        res = flt.step(rec)
+        assert res.n_evaluations == sum(len(c) for c in rec.calls)
+        fine = sum(len(c) for c in rec.calls[1:]) - int(res.diagnostics["n_evaluations_tree"])
+        assert fine == 200  # the limb search's 2 × 40 draws come out of M
+        results[share] = res
+    assert float(results[0.0].diagnostics["limb_search_gain"]) == 0.0
+    assert float(results[0.4].diagnostics["limb_search_gain"]) > 1.0
+    assert results[0.4].log_likelihood > results[0.0].log_likelihood + 1.0
+    assert (_wrist_errors(results[0.4].estimate[None], truth) < _wrist_errors(results[0.0].estimate[None], truth)).all()
+
+
+def test_limb_search_settings_are_checked():
+    with pytest.raises(InputError) as err:
+        HPFSettings(limb_search=0.4)
+    assert err.value.field == "search_limbs"
+    with pytest.raises(InputError) as err:
+        HPFSettings(n_fine=10, fine_rounds=8, search_limbs=("l_uarm", "r_uarm"), limb_search=0.4)
+    assert err.value.field == "fine_rounds" and "limb search" in str(err.value)
+    with pytest.raises(InputError) as err:
+        make("hpf", DEFAULT, load_default_delta(), search_limbs=("l_arm",), limb_search=0.4)
+    assert err.value.field == "search_limbs"
+    assert HPFSettings(n_fine=5, search_limbs=("l_uarm", "r_uarm", "l_thigh"), limb_search=0.4).n_search == 0
 
 
 # ------------------------------------------------------------------ tracking

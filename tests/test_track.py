@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -95,12 +96,28 @@ def test_an_older_run_toml_replays_with_the_behaviour_it_ran_with(tmp_path):
     current.write_text(TrackConfig().to_toml(Path("SEQ")), encoding="utf-8")
     assert TrackConfig.from_toml(current)[0] == TrackConfig()  # today's files: every key is there
     older = tmp_path / "older.toml"
-    later = ("feedback", "fine_rounds", "explore", "explore_first", "edge_ksize")
+    later = ("feedback", "fine_rounds", "explore", "explore_first", "edge_ksize", "limb_search", "search_limbs",
+             "search_min_views")
     older.write_text("".join(line + "\n" for line in current.read_text().splitlines()
                              if line.split(" = ")[0] not in later), encoding="utf-8")
     config, _ = TrackConfig.from_toml(older)
     assert (config.feedback, config.fine_rounds, config.explore, config.explore_first) == (False, 1, 0.0, False)
     assert config.observe_params.edge_ksize == 5 and TrackConfig().observe_params.edge_ksize == 13
+    assert config.limb_search == 0.0 and TrackConfig().limb_search == 0.4
+
+
+def test_limb_search_runs_only_with_enough_views(seq, tmp_path):
+    """The 2-view walk: the limb search is off below search_min_views, and on (a different run) at or above it."""
+    config = TrackConfig(**SMALL, stop=3)
+    assert config.search_min_views == 3 and config.limb_search > 0
+    runs = {}
+    for name, cfg in (("default", config), ("off", replace(config, limb_search=0.0)),
+                      ("two", replace(config, search_min_views=2))):
+        track_sequence(seq, tmp_path / name, cfg)
+        runs[name] = _arrays(tmp_path / name)
+    assert np.array_equal(runs["default"]["states"], runs["off"]["states"])  # 2 views < 3: no search
+    assert not np.any(runs["default"]["diag_limb_search_gain"])
+    assert not np.array_equal(runs["two"]["states"], runs["off"]["states"])  # 2 views >= 2: the search runs
 
 
 @pytest.mark.parametrize("ksize", [0, 4, -3])

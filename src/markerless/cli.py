@@ -289,6 +289,12 @@ def track(
                                       help="Hierarchical filter: parts whose whole subtree half the exploring "
                                            "particles redraw, checked on the silhouettes, e.g. l_uarm,r_uarm "
                                            "(default: none)."),
+    search_limbs: str = typer.Option("l_uarm,r_uarm,l_thigh,r_thigh", "--search-limbs",
+                                     help="Hierarchical filter: parts whose subtrees the limb search redraws "
+                                          "after the first fine round (\"\": none)."),
+    limb_search: float = typer.Option(0.4, "--limb-search", min=0.0, max=1.0,
+                                      help="Hierarchical filter: fraction of the fine particles spent on the "
+                                           "limb search (paper: 0)."),
     feedback: bool = typer.Option(True, "--feedback/--no-feedback",
                                   help="Hierarchical filter: the estimate joins the next frame's coarse set "
                                        "(paper: no)."),
@@ -323,7 +329,8 @@ def track(
             cfg = TrackConfig(filter=filter.value, coarse=coarse, fine=fine, particles=particles, layers=layers,
                               views=_comma_list(views), seed=seed, likelihood=likelihood.value,
                               aggregation=aggregation.value, explore=explore, explore_first=explore_first, feedback=feedback,
-                              explore_limbs=_comma_list(explore_limbs),
+                              explore_limbs=_comma_list(explore_limbs), search_limbs=_comma_list(search_limbs),
+                              limb_search=limb_search if search_limbs else 0.0,
                               start=start, stop=stop,
                               checkpoint_every=checkpoint_every, noise_scale=noise_scale, fine_scale=fine_scale,
                               fine_rounds=fine_rounds, fine_shrink=fine_shrink,

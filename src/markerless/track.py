@@ -23,7 +23,7 @@ import re
 import shutil
 import time
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from numbers import Integral, Real
 from collections.abc import Callable, Sequence as SequenceOf
 from pathlib import Path
@@ -57,12 +57,17 @@ class TrackConfig:
     explore_limbs: parts (e.g. l_uarm, r_uarm) whose whole subtree
     explore_limb_share of those particles redraw instead, checked on the
     silhouettes (HPFSettings; default none, docs/tuning.md);
+    search_limbs, limb_search: the limbs searched after the first fine
+    round, and the fraction of the M fine evaluations spent on it
+    (HPFSettings), only with at least search_min_views views (with fewer,
+    a wrong limb lies inside every silhouette too often: docs/tuning.md);
     feedback: X̂(t) joins the coarse set. fine_rounds,
     fine_shrink: see HPFSettings. The defaults (greedy, feedback, 3 fine
     rounds with fine_scale 1.5, A = 0, noise_scale 2, explore 0.4 in the first
-    round) are not the paper's Algorithm 1 — that is aggregation "paper",
-    feedback false, 1 fine round, fine_scale 1, A = 0.2, noise_scale 1, explore
-    0 — and were chosen in docs/tuning.md (``benchmarks/tune.py``).
+    round, limb_search 0.4) are not the paper's Algorithm 1 — that is
+    aggregation "paper", feedback false, 1 fine round, fine_scale 1, A = 0.2,
+    noise_scale 1, explore 0, limb_search 0 — and were chosen in
+    docs/tuning.md (``benchmarks/tune.py``).
     likelihood: "edge-region" (eq. 3) | "silhouette" (eq. 3 + mismatch).
     delta_scale: factor on the learned quantisation steps δ. delta_file: a
     TOML file of δ (``markerless learn-delta``; empty: the shipped δ). A: velocity gain
@@ -103,6 +108,9 @@ class TrackConfig:
     explore_first: bool = True
     explore_limbs: tuple[str, ...] = ()
     explore_limb_share: float = 0.5
+    search_limbs: tuple[str, ...] = ("l_uarm", "r_uarm", "l_thigh", "r_thigh")
+    limb_search: float = 0.4
+    search_min_views: int = 3
     views: tuple[str, ...] = ()
     seed: int = 0
     start: int = 0
@@ -129,7 +137,8 @@ class TrackConfig:
         if self.aggregation not in AGGREGATIONS:
             raise InputError(f"aggregation must be one of {list(AGGREGATIONS)}, got {self.aggregation!r}",
                              field="aggregation")
-        for name in ("coarse", "fine", "particles", "layers", "fine_rounds", "n_edge", "n_region", "checkpoint_every"):
+        for name in ("coarse", "fine", "particles", "layers", "fine_rounds", "n_edge", "n_region", "checkpoint_every",
+                     "search_min_views"):
             if getattr(self, name) < 1:
                 raise InputError(f"must be at least 1, got {getattr(self, name)}", field=name)
         for name in ("seed", "start"):
@@ -140,7 +149,7 @@ class TrackConfig:
                              field="stop")
         if self.edge_ksize < 1 or self.edge_ksize % 2 == 0:
             raise InputError(f"must be an odd positive integer, got {self.edge_ksize}", field="edge_ksize")
-        for name in ("explore", "explore_limb_share"):
+        for name in ("explore", "explore_limb_share", "limb_search"):
             if not 0 <= getattr(self, name) <= 1:
                 raise InputError(f"must be a fraction in [0, 1], got {getattr(self, name)}", field=name)
         for name in ("delta_scale", "sigma_g", "sigma_r", "sigma_m"):
@@ -211,7 +220,7 @@ class TrackConfig:
 
 
 _BEFORE_THEY_EXISTED: dict[str, object] = {"feedback": False, "fine_rounds": 1, "explore": 0.0, "explore_first": False,
-                                           "edge_ksize": 5}
+                                           "edge_ksize": 5, "limb_search": 0.0}
 """Settings added after run.toml's first version, each with the value that behaves as the
 filter did before it existed. ``to_toml`` writes every setting, so a run.toml without one
 of these was written before it existed, and is replayed as it ran, not with today's default."""
@@ -253,7 +262,8 @@ def _checked_setting(name: str, kind: str, value):
         return value
     if kind == "tuple[str, ...]":
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-            raise InputError(f"must be a list of camera names, got {show_value(value)}", field=name)
+            what = "camera" if name == "views" else "part"
+            raise InputError(f"must be a list of {what} names, got {show_value(value)}", field=name)
         return tuple(value)
     raise TypeError(f"TrackConfig.{name}: no check for the annotation {kind!r}")  # a new field: add its check
 
@@ -457,7 +467,8 @@ def track_sequence(
     model, state0, residuals = initial_subject(load_preset(config.body), sequence)
     delta = load_delta(model, config.delta_file or None) * config.delta_scale
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
-    flt = make_filter(config, model, delta)
+    flt = make_filter(config if len(views) >= config.search_min_views else replace(config, limb_search=0.0),
+                      model, delta)
     recorder = _Recorder(model)
     extra = dict(init_residuals_mm=residuals, delta=delta, views=np.array(views), fps=np.array(float(sequence.fps)),
                  likelihood_backend=np.array(likelihood.backend),

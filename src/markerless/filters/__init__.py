@@ -76,7 +76,8 @@ def make_filter(config: Any, model: BodyModel, delta: ArrayLike | None = None) -
                 "noise_scale": "noise_scale", "fine_scale": "fine_scale", "grid_scale": "grid_scale",
                 "feedback": "feedback", "fine_rounds": "fine_rounds", "fine_shrink": "fine_shrink",
                 "explore": "explore", "explore_first": "explore_first", "explore_limbs": "explore_limbs",
-                "explore_limb_share": "explore_limb_share"},
+                "explore_limb_share": "explore_limb_share", "search_limbs": "search_limbs",
+                "limb_search": "limb_search"},
         "condensation": {"particles": "n_particles", "A": "A", "noise_scale": "noise_scale"},
         "apf": {"particles": "n_particles", "layers": "n_layers", "A": "A", "noise_scale": "noise_scale"},
     }[name]

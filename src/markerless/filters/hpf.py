@@ -169,6 +169,15 @@ class HPFSettings:
         evaluations). A lost, folded arm needs several rotations to change at
         once to get out. Needs a score with ``foreground_hits`` and ``n_views``
         (:class:`markerless.likelihood.FrameScore`).
+    search_limbs, limb_search:
+        Not in the paper (default: no search): after the first fine round, the
+        fraction ``limb_search`` of the M fine evaluations searches the limbs
+        rooted at ``search_limbs`` (e.g. the upper arms and thighs), one after
+        another. Each limb's rotations are drawn uniformly within their limits
+        S = ⌊limb_search · M / L⌋ times on the current estimate, the rest of the
+        body held; the best draw replaces the estimate if the whole body scores
+        higher. The remaining fine particles are split over the fine rounds, so
+        a frame still costs N + M evaluations (plus the aggregation's).
     """
 
     n_coarse: int = 300
@@ -187,6 +196,8 @@ class HPFSettings:
     explore_limbs: tuple[str, ...] = ()
     explore_limb_share: float = 0.5
     explore_tries: int = 16
+    search_limbs: tuple[str, ...] = ()
+    limb_search: float = 0.0
 
     def __post_init__(self) -> None:
         check_positive_int(self.n_coarse, "n_coarse")
@@ -201,13 +212,27 @@ class HPFSettings:
         check_positive_int(self.fine_rounds, "fine_rounds")
         check_positive_float(self.fine_shrink, "fine_shrink")
         check_positive_int(self.explore_tries, "explore_tries")
-        for name in ("explore", "explore_limb_share"):
+        for name in ("explore", "explore_limb_share", "limb_search"):
             value = getattr(self, name)
             check_positive_float(value, name, allow_zero=True)
             if value > 1:
                 raise InputError(f"must be a fraction in [0, 1], got {value}", field=name)
-        if self.fine_rounds > self.n_fine:
-            raise InputError(f"at most n_fine = {self.n_fine} rounds, got {self.fine_rounds}", field="fine_rounds")
+        if self.limb_search > 0 and not self.search_limbs:
+            raise InputError("limb_search needs the limbs to search (search_limbs)", field="search_limbs")
+        left = self.n_fine - self.n_search
+        if self.fine_rounds > left:
+            raise InputError(f"at most {left} rounds (the n_fine = {self.n_fine} fine particles less the "
+                             f"{self.n_search} of the limb search), got {self.fine_rounds}", field="fine_rounds")
+
+    @property
+    def search_draws(self) -> int:
+        """S, the draws of each searched limb: ⌊limb_search · M / L⌋."""
+        return int(self.limb_search * self.n_fine) // len(self.search_limbs) if self.search_limbs else 0
+
+    @property
+    def n_search(self) -> int:
+        """The fine evaluations that the limb search takes from M: L · S."""
+        return len(self.search_limbs) * self.search_draws
 
 
 # ------------------------------------------------------------------ kernels
@@ -260,14 +285,15 @@ def aggregation_depths(model: BodyModel) -> NDArray[np.int64]:
     return np.where(owns, part_depths(model.parents), -1)
 
 
-def limb_masks(model: BodyModel, heads: tuple[str, ...]) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+def limb_masks(model: BodyModel, heads: tuple[str, ...], field: str = "explore_limbs"
+               ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """The subtree of each named part: ``(L, K)`` its parts, ``(L, D)`` its rotations.
 
-    Raises InputError (field ``explore_limbs``) for a name that is not one of the model's parts.
+    Raises InputError (naming ``field``) for a name that is not one of the model's parts.
     """
     unknown = [h for h in heads if h not in model.part_names]
     if unknown:
-        raise InputError(f"unknown parts {unknown}; the model has {list(model.part_names)}", field="explore_limbs")
+        raise InputError(f"unknown parts {unknown}; the model has {list(model.part_names)}", field=field)
     parents = np.asarray(model.parents)
     parts = np.zeros((len(heads), model.K), dtype=bool)
     for i, head in enumerate(heads):  # a few limbs of ~10 parts, once per filter
@@ -328,7 +354,8 @@ class HierarchicalParticleFilter(ParticleSetFilter):
     several fine rounds, those of the last round, whose row 0 is the previous
     round's estimate); ``chosen (K,)`` the fine candidate that gave each part its degrees of
     freedom (for "tree": in that part's depth pass; for "greedy": -1 where the part
-    kept its starting value); ``n_evaluations_tree ()`` (the extra evaluations of "tree" or "greedy").
+    kept its starting value); ``n_evaluations_tree ()`` (the extra evaluations of "tree" or "greedy");
+    ``limb_search_gain ()`` the log-likelihood the limb search added (0 without one).
 
     ``StepResult.log_likelihood`` is always the estimate's own (scored once).
     """
@@ -346,6 +373,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         self.grid_step = self.settings.grid_scale * self.delta  # (D,) quantisation step
         self.n_cells = grid_shape(self.lower, self.upper, self.grid_step)  # (D,) ⌈(θ_H − θ_L)/δ⌉
         self.limb_parts, self.limb_dofs = limb_masks(model, self.settings.explore_limbs)  # (L, K), (L, D)
+        self.search_dofs = limb_masks(model, self.settings.search_limbs, "search_limbs")[1]  # (L', D)
         # each limb's first two parts (a one-part limb twice): where _explore_limbs looks
         self.limb_first_parts = np.array([np.resize(np.flatnonzero(p), 2) for p in self.limb_parts],
                                          dtype=np.int64).reshape(-1, 2)  # (L, 2)
@@ -374,7 +402,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         x_c = s[j].copy()  # SubEstState: X̂_c(t+1) = s_j(t+1)
 
         # ---- fine level ---------------------------------------------------
-        estimate, n_tree = x_c, 0
+        estimate, log_lik, n_tree, search_gain = x_c, None, 0, 0.0  # log_lik: None until the estimate is scored
         for r, m in enumerate(self._round_sizes()):
             omega = rng.standard_normal((m, self.D))  # (m, D)
             spread = cfg.fine_scale * cfg.fine_shrink**r * self.delta
@@ -390,18 +418,24 @@ class HierarchicalParticleFilter(ParticleSetFilter):
             n_eval += m
             if cfg.aggregation == "paper":
                 estimate, chosen = aggregate_paper(y, fine.parts, self.part_of_dof)  # EstState, eqs. (6)-(8)
+                log_lik = None
             elif cfg.aggregation == "greedy":
                 estimate, log_lik, chosen, extra = self._aggregate_greedy(score, y, fine, x_c, float(lw[j]))
                 n_tree += extra
             else:
                 estimate, chosen, extra = self._aggregate_tree(score, y, fine.parts)
-                n_tree += extra
+                n_tree, log_lik = n_tree + extra, None
+            if r == 0 and cfg.n_search:  # the limb search (not in the paper)
+                if log_lik is None:
+                    log_lik, n_eval = self._score_one(score, estimate), n_eval + 1
+                estimate, searched = self._search_limbs(score, estimate, log_lik, rng)
+                n_eval += cfg.n_search
+                search_gain, log_lik = searched - log_lik, searched
         n_eval += n_tree
 
         # ---- the estimate's own likelihood ------------------------------------
-        if cfg.aggregation != "greedy":  # (greedy scored it already)
-            log_lik = float(as_log_weights(self._evaluate(score, estimate[None]).total)[0])
-            n_eval += 1
+        if log_lik is None:
+            log_lik, n_eval = self._score_one(score, estimate), n_eval + 1
 
         if cfg.feedback:  # the refined estimate joins the coarse set (not in the paper)
             worst = int(np.argmin(lw))
@@ -423,6 +457,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
                 "fine_log_likelihood": fine.total,
                 "chosen": chosen,
                 "n_evaluations_tree": np.asarray(n_tree),
+                "limb_search_gain": np.asarray(search_gain),
             },
         )
 
@@ -469,9 +504,36 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         y[:] = cand.reshape(n, T, self.D)[np.arange(n), pick]
 
     def _round_sizes(self) -> list[int]:
-        """Fine particles per round: M split as evenly as possible over ``fine_rounds``."""
-        R = self.settings.fine_rounds
-        return [self.M // R + (1 if r < self.M % R else 0) for r in range(R)]
+        """Fine particles per round: M (less the limb search's) split as evenly as possible over ``fine_rounds``."""
+        R, M = self.settings.fine_rounds, self.M - self.settings.n_search
+        return [M // R + (1 if r < M % R else 0) for r in range(R)]
+
+    def _score_one(self, score: ScoreFn, x: NDArray[np.float64]) -> float:
+        """The log-likelihood of one state ``(D,)``."""
+        return float(as_log_weights(self._evaluate(score, x[None]).total)[0])
+
+    def _search_limbs(self, score: ScoreFn, x: NDArray[np.float64], lx: float, rng: np.random.Generator
+                      ) -> tuple[NDArray[np.float64], float]:
+        """The limb search: each of ``search_limbs`` in turn redrawn S times on ``x (D,)``.
+
+        Each limb's rotations are drawn uniformly within their limits (within ±π
+        of their value if unbounded), the rest of ``x`` held; the best of the S
+        whole bodies replaces ``x`` when it scores above ``lx``, its
+        log-likelihood. A limb lost far from the estimate, which the fine
+        level's few-δ moves of eq. (5) cannot reach, is found again on the
+        body as it stands, and the later fine rounds refine it.
+
+        Returns the estimate ``(D,)`` and its log-likelihood.
+        """
+        S = self.settings.search_draws
+        for dofs in self.search_dofs:  # (D,) bool: one limb's rotations
+            cand = np.repeat(x[None], S, axis=0)  # (S, D)
+            cand[:, dofs] = rng.uniform(*redraw_range(cand[:, dofs], self.lower[dofs], self.upper[dofs]))
+            total = as_log_weights(self._evaluate(score, cand).total)  # (S,)
+            b = int(np.argmax(total))
+            if total[b] > lx:
+                x, lx = cand[b], float(total[b])
+        return x.copy(), lx
 
     def _aggregate_greedy(self, score: ScoreFn, y, fine, x_c, lx_c: float):
         """Parents first, a part's eq. (8) choice kept only if the whole body scores higher.
@@ -515,7 +577,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
             x, lx, keep = cand[i], float(tot[i]), parts[i:i + 1]
             if up.sum() > 1:  # try all helpful swaps of this depth together
                 both = np.where(np.isin(self.part_of_dof, parts[up]), y_paper, x)
-                l_both = float(as_log_weights(self._evaluate(score, both[None]).total)[0])
+                l_both = self._score_one(score, both)
                 n_eval += 1
                 if l_both > lx:
                     x, lx, keep = both, l_both, parts[up]
