@@ -532,6 +532,10 @@ def test_limb_search_finds_lost_arms_and_moves_nothing_else():
     assert ((x >= DEFAULT.lower) & (x <= DEFAULT.upper)).all()
     held, l_held = flt._search_limbs(score, truth, float(score(truth[None]).total[0]), np.random.default_rng(2))
     assert np.array_equal(held, truth)  # no draw beats the true arms: the estimate is kept
+    strict = make("hpf", DEFAULT, load_default_delta(), aggregation="greedy", search_limbs=("l_uarm", "r_uarm"),
+                  limb_search=0.4, search_margin=lx - l_folded + 1.0)
+    kept, _ = strict._search_limbs(score, folded, l_folded, np.random.default_rng(2))
+    assert np.array_equal(kept, folded)  # the same draws, none of them a margin better: kept
 
 
 def test_limb_search_step_keeps_the_budget_and_recovers_folded_arms():

@@ -295,6 +295,9 @@ def track(
     limb_search: float = typer.Option(0.4, "--limb-search", min=0.0, max=1.0,
                                       help="Hierarchical filter: fraction of the fine particles spent on the "
                                            "limb search (paper: 0)."),
+    search_margin: float = typer.Option(0.5, "--search-margin", min=0.0,
+                                        help="Hierarchical filter: log-likelihood a limb-search draw must gain "
+                                             "to replace the estimate."),
     feedback: bool = typer.Option(True, "--feedback/--no-feedback",
                                   help="Hierarchical filter: the estimate joins the next frame's coarse set "
                                        "(paper: no)."),
@@ -330,7 +333,7 @@ def track(
                               views=_comma_list(views), seed=seed, likelihood=likelihood.value,
                               aggregation=aggregation.value, explore=explore, explore_first=explore_first, feedback=feedback,
                               explore_limbs=_comma_list(explore_limbs), search_limbs=_comma_list(search_limbs),
-                              limb_search=limb_search if search_limbs else 0.0,
+                              limb_search=limb_search if search_limbs else 0.0, search_margin=search_margin,
                               start=start, stop=stop,
                               checkpoint_every=checkpoint_every, noise_scale=noise_scale, fine_scale=fine_scale,
                               fine_rounds=fine_rounds, fine_shrink=fine_shrink,

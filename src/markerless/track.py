@@ -57,9 +57,10 @@ class TrackConfig:
     explore_limbs: parts (e.g. l_uarm, r_uarm) whose whole subtree
     explore_limb_share of those particles redraw instead, checked on the
     silhouettes (HPFSettings; default none, docs/tuning.md);
-    search_limbs, limb_search: the limbs searched after the first fine
-    round, and the fraction of the M fine evaluations spent on it
-    (HPFSettings), only with at least search_min_views views (with fewer,
+    search_limbs, limb_search, search_margin: the limbs searched after the
+    first fine round, the fraction of the M fine evaluations spent on it, and
+    the log-likelihood a draw must gain to be kept (HPFSettings), only with
+    at least search_min_views views (with fewer,
     a wrong limb lies inside every silhouette too often: docs/tuning.md);
     feedback: X̂(t) joins the coarse set. fine_rounds,
     fine_shrink: see HPFSettings. The defaults (greedy, feedback, 3 fine
@@ -110,6 +111,7 @@ class TrackConfig:
     explore_limb_share: float = 0.5
     search_limbs: tuple[str, ...] = ("l_uarm", "r_uarm", "l_thigh", "r_thigh")
     limb_search: float = 0.4
+    search_margin: float = 0.5
     search_min_views: int = 3
     views: tuple[str, ...] = ()
     seed: int = 0
@@ -152,6 +154,8 @@ class TrackConfig:
         for name in ("explore", "explore_limb_share", "limb_search"):
             if not 0 <= getattr(self, name) <= 1:
                 raise InputError(f"must be a fraction in [0, 1], got {getattr(self, name)}", field=name)
+        if self.search_margin < 0:
+            raise InputError(f"must be at least 0, got {self.search_margin}", field="search_margin")
         for name in ("delta_scale", "sigma_g", "sigma_r", "sigma_m"):
             if not getattr(self, name) > 0:
                 raise InputError(f"must be positive, got {getattr(self, name)}", field=name)

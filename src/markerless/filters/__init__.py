@@ -77,7 +77,7 @@ def make_filter(config: Any, model: BodyModel, delta: ArrayLike | None = None) -
                 "feedback": "feedback", "fine_rounds": "fine_rounds", "fine_shrink": "fine_shrink",
                 "explore": "explore", "explore_first": "explore_first", "explore_limbs": "explore_limbs",
                 "explore_limb_share": "explore_limb_share", "search_limbs": "search_limbs",
-                "limb_search": "limb_search"},
+                "limb_search": "limb_search", "search_margin": "search_margin"},
         "condensation": {"particles": "n_particles", "A": "A", "noise_scale": "noise_scale"},
         "apf": {"particles": "n_particles", "layers": "n_layers", "A": "A", "noise_scale": "noise_scale"},
     }[name]

@@ -169,15 +169,17 @@ class HPFSettings:
         evaluations). A lost, folded arm needs several rotations to change at
         once to get out. Needs a score with ``foreground_hits`` and ``n_views``
         (:class:`markerless.likelihood.FrameScore`).
-    search_limbs, limb_search:
+    search_limbs, limb_search, search_margin:
         Not in the paper (default: no search): after the first fine round, the
         fraction ``limb_search`` of the M fine evaluations searches the limbs
         rooted at ``search_limbs`` (e.g. the upper arms and thighs), one after
         another. Each limb's rotations are drawn uniformly within their limits
         S = ⌊limb_search · M / L⌋ times on the current estimate, the rest of the
         body held; the best draw replaces the estimate if the whole body scores
-        higher. The remaining fine particles are split over the fine rounds, so
-        a frame still costs N + M evaluations (plus the aggregation's).
+        ``search_margin`` log units higher (a limb that jumps within a frame
+        needs more evidence than one that stays). The remaining fine particles
+        are split over the fine rounds, so a frame still costs N + M
+        evaluations (plus the aggregation's).
     """
 
     n_coarse: int = 300
@@ -198,6 +200,7 @@ class HPFSettings:
     explore_tries: int = 16
     search_limbs: tuple[str, ...] = ()
     limb_search: float = 0.0
+    search_margin: float = 0.5
 
     def __post_init__(self) -> None:
         check_positive_int(self.n_coarse, "n_coarse")
@@ -212,6 +215,7 @@ class HPFSettings:
         check_positive_int(self.fine_rounds, "fine_rounds")
         check_positive_float(self.fine_shrink, "fine_shrink")
         check_positive_int(self.explore_tries, "explore_tries")
+        check_positive_float(self.search_margin, "search_margin", allow_zero=True)
         for name in ("explore", "explore_limb_share", "limb_search"):
             value = getattr(self, name)
             check_positive_float(value, name, allow_zero=True)
@@ -518,8 +522,8 @@ class HierarchicalParticleFilter(ParticleSetFilter):
 
         Each limb's rotations are drawn uniformly within their limits (within ±π
         of their value if unbounded), the rest of ``x`` held; the best of the S
-        whole bodies replaces ``x`` when it scores above ``lx``, its
-        log-likelihood. A limb lost far from the estimate, which the fine
+        whole bodies replaces ``x`` when it scores ``search_margin`` above
+        ``lx``, the log-likelihood of ``x``. A limb lost far from the estimate, which the fine
         level's few-δ moves of eq. (5) cannot reach, is found again on the
         body as it stands, and the later fine rounds refine it.
 
@@ -531,7 +535,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
             cand[:, dofs] = rng.uniform(*redraw_range(cand[:, dofs], self.lower[dofs], self.upper[dofs]))
             total = as_log_weights(self._evaluate(score, cand).total)  # (S,)
             b = int(np.argmax(total))
-            if total[b] > lx:
+            if total[b] > lx + self.settings.search_margin:
                 x, lx = cand[b], float(total[b])
         return x.copy(), lx
 
