@@ -45,6 +45,7 @@ PAPER = dict(aggregation="paper", explore=0.0, limb_search=0.0, feedback=False, 
 FILTERS = {
     "hpf 300+500 (default: greedy, 3 fine rounds, feedback)": TrackConfig(),
     "hpf 300+500 default, edge-region": TrackConfig(likelihood="edge-region"),
+    "hpf 300+500 default, no limb search": TrackConfig(limb_search=0.0),
     "hpf 300+500 paper": TrackConfig(**PAPER),
     "hpf 300+500 paper, edge-region": TrackConfig(likelihood="edge-region", **PAPER),
     "hpf 300+500 tree": TrackConfig(**{**PAPER, "aggregation": "tree"}),
