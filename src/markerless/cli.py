@@ -291,7 +291,7 @@ def track(
                                            "(default: none)."),
     search_limbs: str = typer.Option("l_uarm,r_uarm,l_thigh,r_thigh", "--search-limbs",
                                      help="Hierarchical filter: parts whose subtrees the limb search redraws "
-                                          "after the first fine round (\"\": none)."),
+                                          "after the first fine round, with 3 views or more (\"\": none)."),
     limb_search: float = typer.Option(0.4, "--limb-search", min=0.0, max=1.0,
                                       help="Hierarchical filter: fraction of the fine particles spent on the "
                                            "limb search (paper: 0)."),
