@@ -846,6 +846,43 @@ class Report:
                              f"Condensation ({cells[best_hpf].format(1)} vs {cells['Condensation'].format(1)} mm)")
             self.findings.append(f"Error against evaluations, {vl} (test set): " + "; ".join(parts) + ".")
 
+    def worst_joints(self, names: list[str], n: int = 3, **where) -> str:
+        """The n joints with the largest mean error (frame-weighted over the runs of ``names``), as text."""
+        records = [r for r in self.r.select(**where) if r.sequence in names and r.seed in self.seeds]
+        weights = np.array([r.metrics["frames"] for r in records], dtype=float)
+        joints = records[0].metrics["per_joint_mm"]
+        mean = {j: float(np.average([r.metrics["per_joint_mm"][j] for r in records], weights=weights)) for j in joints}
+        return ", ".join(f"{j} {mean[j]:.0f}" for j in sorted(mean, key=mean.get, reverse=True)[:n]) + " mm"
+
+    def targets(self) -> str:
+        """Issue 5's targets: the measured value, met or not, and what limits it (from the runs)."""
+        test, p = self.sets["test"], self.plan["paper"]
+        walking = [n for n in test if self.r.sequences[n][0].action.split(" (")[0] == "walk"]
+        default = TrackConfig()
+        ref = dict(experiment="equal", label=f"HPF {default.aggregation}", likelihood=default.likelihood,
+                   views=views_label(TrackConfig()))
+        c, f = p["hpf"][-1]
+        mono = dict(experiment="paper", label=f"HPF {c}+{f}")
+        p_true, r_true = self.true_pose("test", (p["view"],))
+        rows = []
+        for what, names, limit in ((f"4 views, walking ({', '.join(walking)}): 3D error ≤ 40 mm", walking, 40.0),
+                                   ("4 views, all actions of the test set: 3D error ≤ 60 mm", test, 60.0)):
+            cell = self.cell("mpjpe_mm", names, **ref)
+            rows.append([what, f"{cell.format(1)} mm", "yes" if cell.mean <= limit else "no",
+                         "largest per-joint errors: " + self.worst_joints(names, **ref)])
+        prec, coarse = self.cell("precision", test, **mono), self.cell("coarse_precision", test, **mono)
+        rows.append([f"1 view ({p['view']}), Table 2's HPF {c} + {f}: precision ≥ 0.85", prec.format(3),
+                     "yes" if prec.mean >= 0.85 else "no",
+                     f"the coarse estimate alone has {coarse.mean:.3f} (Table 1); the model at the true pose "
+                     f"{p_true:.3f}"])
+        rec = self.cell("recall", test, **mono)
+        rows.append([f"1 view ({p['view']}), Table 2's HPF {c} + {f}: recall ≥ 0.90", rec.format(3),
+                     "yes" if rec.mean >= 0.90 else "no",
+                     f"the model at the true pose reaches {r_true:.3f}: "
+                     + ("the target is above what this body model can cover of these masks" if r_true < 0.90
+                        else "the search, not the model, falls short")])
+        return md_table(["target", "measured", "met", "what limits it"], rows)
+
     def curve(self) -> str:
         names = self.sets["test"]
         panels, rows = [], []
@@ -1002,6 +1039,11 @@ class Report:
             f"`{default.aggregation}`, `{default.likelihood}` likelihood); the other filters matched to each budget's "
             f"measured evaluations as above. {self.scope('test')}; error bars: std over seeds.\n")
         add(curve_table + "\n")
+        add("## Targets (issue 5)\n")
+        add(f"The hierarchical filter at `TrackConfig`'s defaults for the 3D targets (the reference of the equal-evaluation "
+            f"tables, `{default.likelihood}` likelihood), and Table 2's monocular setting for precision and recall. "
+            f"{self.scope('test')}.\n")
+        add(self.targets() + "\n")
         add("## Findings\n")
         add("Generated from the tables above. A difference counts only if it exceeds the combined seed spread "
             "(√(std_a² + std_b²)); otherwise the two are reported as tied. Test set only.\n")
