@@ -1041,8 +1041,8 @@ class Report:
         add(curve_table + "\n")
         add("## Targets (issue 5)\n")
         add(f"The hierarchical filter at `TrackConfig`'s defaults for the 3D targets (the reference of the equal-evaluation "
-            f"tables, `{default.likelihood}` likelihood), and Table 2's monocular setting for precision and recall. "
-            f"{self.scope('test')}.\n")
+            f"tables, `{default.likelihood}` likelihood), and Table 2's monocular setting for precision and recall "
+            f"({self.scope('test')}).\n")
         add(self.targets() + "\n")
         add("## Findings\n")
         add("Generated from the tables above. A difference counts only if it exceeds the combined seed spread "
