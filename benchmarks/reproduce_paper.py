@@ -869,12 +869,15 @@ class Report:
                                    ("4 views, all actions of the test set: 3D error ≤ 60 mm", test, 60.0)):
             cell = self.cell("mpjpe_mm", names, **ref)
             rows.append([what, f"{cell.format(1)} mm", "yes" if cell.mean <= limit else "no",
-                         "largest per-joint errors: " + self.worst_joints(names, **ref)])
+                         "largest per-joint errors: " + self.worst_joints(names, **ref) + ". A forearm moves the "
+                         "likelihood little: at the true pose an arm with its wrist 120 mm away or more scores within "
+                         "1 log unit of the true arm in 60 % of 131_01's frames (docs/tuning.md, \"The limb search\")"])
         prec, coarse = self.cell("precision", test, **mono), self.cell("coarse_precision", test, **mono)
         rows.append([f"1 view ({p['view']}), Table 2's HPF {c} + {f}: precision ≥ 0.85", prec.format(3),
                      "yes" if prec.mean >= 0.85 else "no",
-                     f"the coarse estimate alone has {coarse.mean:.3f} (Table 1); the model at the true pose "
-                     f"{p_true:.3f}"])
+                     f"the coarse estimate alone has {coarse.mean:.3f} (Table 1): the fine level's part-by-part "
+                     "choice of eq. (8) lowers it, as the per-part terms are not independent (docs/algorithms.md); "
+                     f"the model at the true pose has {p_true:.3f}"])
         rec = self.cell("recall", test, **mono)
         rows.append([f"1 view ({p['view']}), Table 2's HPF {c} + {f}: recall ≥ 0.90", rec.format(3),
                      "yes" if rec.mean >= 0.90 else "no",
