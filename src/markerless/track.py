@@ -59,9 +59,9 @@ class TrackConfig:
     silhouettes (HPFSettings; default none, docs/tuning.md);
     search_limbs, limb_search, search_margin: the limbs searched after the
     first fine round, the fraction of the M fine evaluations spent on it, and
-    the log-likelihood a draw must gain to be kept (HPFSettings), only with
-    at least search_min_views views (with fewer,
-    a wrong limb lies inside every silhouette too often: docs/tuning.md);
+    the log-likelihood a draw must gain to be kept (HPFSettings); only with
+    at least search_min_views views (with fewer, a wrong limb lies inside
+    every silhouette too often: docs/tuning.md);
     feedback: X̂(t) joins the coarse set. fine_rounds,
     fine_shrink: see HPFSettings. The defaults (greedy, feedback, 3 fine
     rounds with fine_scale 1.5, A = 0, noise_scale 2, explore 0.4 in the first

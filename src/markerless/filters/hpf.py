@@ -523,9 +523,9 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         Each limb's rotations are drawn uniformly within their limits (within ±π
         of their value if unbounded), the rest of ``x`` held; the best of the S
         whole bodies replaces ``x`` when it scores ``search_margin`` above
-        ``lx``, the log-likelihood of ``x``. A limb lost far from the estimate, which the fine
-        level's few-δ moves of eq. (5) cannot reach, is found again on the
-        body as it stands, and the later fine rounds refine it.
+        ``lx``, the log-likelihood of ``x``. A limb lost far from the estimate,
+        which the fine level's few-δ moves of eq. (5) cannot reach, is found
+        again on the body as it stands, and the later fine rounds refine it.
 
         Returns the estimate ``(D,)`` and its log-likelihood.
         """
