@@ -530,7 +530,7 @@ def test_limb_search_finds_lost_arms_and_moves_nothing_else():
     assert lx == float(score(x[None]).total[0]) > l_folded + 1.0  # its log-likelihood, and far better
     assert (_wrist_errors(x[None], truth) < _wrist_errors(folded[None], truth)).all()  # both wrists nearer
     assert ((x >= DEFAULT.lower) & (x <= DEFAULT.upper)).all()
-    held, l_held = flt._search_limbs(score, truth, float(score(truth[None]).total[0]), np.random.default_rng(2))
+    held, _ = flt._search_limbs(score, truth, float(score(truth[None]).total[0]), np.random.default_rng(2))
     assert np.array_equal(held, truth)  # no draw beats the true arms: the estimate is kept
     strict = make("hpf", DEFAULT, load_default_delta(), aggregation="greedy", search_limbs=("l_uarm", "r_uarm"),
                   limb_search=0.4, search_margin=lx - l_folded + 1.0)

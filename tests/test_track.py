@@ -97,7 +97,7 @@ def test_an_older_run_toml_replays_with_the_behaviour_it_ran_with(tmp_path):
     assert TrackConfig.from_toml(current)[0] == TrackConfig()  # today's files: every key is there
     older = tmp_path / "older.toml"
     later = ("feedback", "fine_rounds", "explore", "explore_first", "edge_ksize", "limb_search", "search_limbs",
-             "search_min_views")
+             "search_margin", "search_min_views")
     older.write_text("".join(line + "\n" for line in current.read_text().splitlines()
                              if line.split(" = ")[0] not in later), encoding="utf-8")
     config, _ = TrackConfig.from_toml(older)
