@@ -81,13 +81,14 @@ def main() -> None:
         seconds = time.perf_counter() - t0
     early, late = marks[100], marks[last]
     # Growth over the second half only: the first frames include the allocator's warm-up.
-    growth = max(late - marks[mid], 0.0) / max(last - mid, 1)  # MB per frame; none if RSS fell
+    growth = max(late - marks[mid], 0.0) / (last - mid)  # MB per frame; none if RSS fell
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux -> MB
     print(machine())
     print(f"{args.frames} frames from 4 mp4 videos with background subtraction, {args.frames / seconds:.1f} frames/s")
     print(f"RSS after 100 frames {early:.0f} MB, after {mid} {marks[mid]:.0f} MB, at the end {late:.0f} MB, peak "
           f"{peak:.0f} MB; growth over the second half {growth * 1024:.1f} kB per frame, extrapolated to 36,000 "
           f"frames: {late + growth * (36_000 - args.frames):.0f} MB")
+
 
 if __name__ == "__main__":
     main()

@@ -891,7 +891,7 @@ def observe_frame(
     padded = (np.zeros((V, H + 2, W + 2), np.float32), np.zeros((V, H + 2, W + 2), np.float32))
     edges, regions = (p[:, 1:-1, 1:-1] for p in padded)
     _fill_edge_maps(masks, edges, edge_ksize, edge_sigma, normalise=True)
-    regions[...] = region_map(masks, region_blur) if region_blur > 1 else masks
+    regions[...] = region_map(masks, region_blur)
     return Observation(masks=masks, edges=edges, regions=regions, padded=padded)
 
 
