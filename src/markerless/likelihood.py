@@ -45,9 +45,9 @@ import numpy as np
 
 from markerless.body import BodyModel
 from markerless.cameras import Rig
-from markerless.filters.base import LikelihoodResult
 from markerless.observe import Observation
 from markerless.outline import ProjectedParts, SampleLayout, project_parts
+from markerless.scoring import LikelihoodResult
 
 
 @dataclass(frozen=True)

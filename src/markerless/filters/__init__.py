@@ -32,9 +32,10 @@ from numpy.typing import ArrayLike
 
 from markerless.errors import InputError
 from markerless.filters.apf import AnnealedParticleFilter, APFSettings
-from markerless.filters.base import Filter, LikelihoodResult, ScoreFn, StepResult
+from markerless.filters.base import Filter, StepResult
 from markerless.filters.condensation import Condensation, CondensationSettings
 from markerless.filters.hpf import HierarchicalParticleFilter, HPFSettings
+from markerless.scoring import LikelihoodResult, ScoreFn
 
 if TYPE_CHECKING:
     from markerless.body.model import BodyModel

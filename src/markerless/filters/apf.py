@@ -57,7 +57,6 @@ from markerless.errors import InputError
 from markerless.filters.annealing import annealing_noise_scales, beta_for_survival, survival_rate
 from markerless.filters.base import (
     ParticleSetFilter,
-    ScoreFn,
     StepResult,
     check_bool,
     check_positive_float,
@@ -67,6 +66,7 @@ from markerless.filters.base import (
 )
 from markerless.filters.resampling import resample
 from markerless.filters.weights import as_log_weights, normalise
+from markerless.scoring import ScoreFn
 
 if TYPE_CHECKING:
     from markerless.body.model import BodyModel

@@ -1,7 +1,8 @@
 """The interface every tracking filter implements, and the types it exchanges.
 
 A filter never sees images, cameras or body shapes.  Each frame the tracker
-hands it a *score function* closed over that frame's observation::
+hands it a *score function* closed over that frame's observation
+(:mod:`markerless.scoring`, the contract that filters and likelihoods share)::
 
     score(states (N, D)) -> LikelihoodResult(total (N,), parts (N, K))
 
@@ -15,8 +16,8 @@ estimate.  The life of a filter::
         estimates.append(result.estimate)
 
 :class:`markerless.likelihood.FrameScore` ``(likelihood, obs)`` is that score, and it
-also answers the silhouette lookups (``foreground_hits``) that the hierarchical
-filter's limb exploration needs (``HPFSettings.explore_limbs``).
+also answers the silhouette lookups (:class:`markerless.scoring.SilhouetteProbe`)
+that the hierarchical filter's limb exploration needs (``HPFSettings.explore_limbs``).
 
 The generator given to :meth:`Filter.initialise` is kept and used by every
 step; its state belongs to the caller.  To checkpoint a run, save
@@ -42,7 +43,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -53,48 +54,12 @@ from markerless.dynamics import predict
 from markerless.errors import InputError
 from markerless.filters.resampling import RESAMPLERS, resample
 from markerless.filters.weights import normalise
+from markerless.scoring import LikelihoodResult, ScoreFn
 
 if TYPE_CHECKING:
     from markerless.body.model import BodyModel
 
-__all__ = ["Filter", "LikelihoodResult", "ParticleSetFilter", "ScoreFn", "StepResult"]
-
-
-@dataclass(frozen=True)
-class LikelihoodResult:
-    """Log-likelihoods of a batch of states, in total and per body part.
-
-    Attributes
-    ----------
-    total:
-        ``(N,)`` float64 log-likelihood of each state (any additive constant;
-        ``-inf`` for an impossible state).
-    parts:
-        ``(N, K)`` float64 log-likelihood of each body part of each state, the
-        λ of Dong & DeSouza's eq. (7).  For the paper's eq. (3) likelihood
-        ``parts.sum(1) == total``; filters other than the hierarchical one only
-        read ``total``.
-    """
-
-    total: NDArray[np.float64]
-    parts: NDArray[np.float64]
-
-    def __post_init__(self) -> None:
-        total = np.asarray(self.total, dtype=np.float64)
-        parts = np.asarray(self.parts, dtype=np.float64)
-        if total.ndim != 1:
-            raise ValueError(f"LikelihoodResult.total must have shape (N,), got shape {total.shape}")
-        if parts.ndim != 2 or parts.shape[0] != total.shape[0]:
-            raise ValueError(
-                f"LikelihoodResult.parts must have shape (N, K) with N = {total.shape[0]}, "
-                f"got shape {parts.shape}"
-            )
-        object.__setattr__(self, "total", total)
-        object.__setattr__(self, "parts", parts)
-
-
-ScoreFn = Callable[[NDArray[np.float64]], LikelihoodResult]
-"""A frame's likelihood: ``states (N, D) -> LikelihoodResult`` (total (N,), parts (N, K))."""
+__all__ = ["Filter", "ParticleSetFilter", "StepResult"]
 
 
 @dataclass(frozen=True)

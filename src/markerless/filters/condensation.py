@@ -43,7 +43,6 @@ from numpy.typing import ArrayLike
 
 from markerless.filters.base import (
     ParticleSetFilter,
-    ScoreFn,
     StepResult,
     check_bool,
     check_choice,
@@ -53,6 +52,7 @@ from markerless.filters.base import (
     weighted_mean,
 )
 from markerless.filters.weights import as_log_weights, ess, normalise
+from markerless.scoring import ScoreFn
 
 if TYPE_CHECKING:
     from markerless.body.model import BodyModel

@@ -93,7 +93,6 @@ from markerless.dynamics import grid_shape, predict, quantise
 from markerless.errors import InputError
 from markerless.filters.base import (
     ParticleSetFilter,
-    ScoreFn,
     StepResult,
     check_bool,
     check_choice,
@@ -103,6 +102,7 @@ from markerless.filters.base import (
 )
 from markerless.filters.resampling import resample
 from markerless.filters.weights import as_log_weights, ess, normalise
+from markerless.scoring import ScoreFn
 
 if TYPE_CHECKING:
     from markerless.body.model import BodyModel
