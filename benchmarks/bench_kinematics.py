@@ -13,7 +13,7 @@ import numpy as np
 
 from _common import append_rows, machine, timeit
 from markerless.body import joint_positions, load_preset
-from markerless.kernels import joint_positions_fast
+from markerless.body.kernels import joint_positions_fast
 
 
 def main() -> None:

@@ -32,13 +32,14 @@ def main() -> None:
 
     numba.cuda.dispatcher.get_current_device = lambda: types.SimpleNamespace(compute_capability=cc)
     from markerless import cuda_kernels, kernels
+    from markerless.body.kernels import model_arrays
     from markerless.body import load_preset
     from markerless.cameras import default_rig
     from markerless.likelihood import LikelihoodSettings
 
     model, rig, layout = load_preset("default"), default_rig(4), LikelihoodSettings().layout
     N, V, K, Q = 8, 4, model.K, LikelihoodSettings().n_coverage
-    parents, offsets, segments, dof_kind, dof_axis, dof_part = kernels.model_arrays(model)
+    parents, offsets, segments, dof_kind, dof_axis, dof_part = model_arrays(model)
     samples = kernels.sample_layout(layout.edge_s, layout.region_s, layout.region_q)
     S, T = len(samples[0]), N * V
     maps = np.zeros((V, 482, 642), np.float32)

@@ -13,7 +13,7 @@ import numpy as np
 
 from markerless.body import load_preset
 from markerless.cameras import default_rig
-from markerless.kernels import joint_positions_fast
+from markerless.body.kernels import joint_positions_fast
 from markerless.likelihood import LIKELIHOODS, LikelihoodSettings
 from markerless.observe import observe_frame
 from markerless.outline import render_silhouettes

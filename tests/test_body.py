@@ -7,7 +7,7 @@ import pytest
 
 from markerless.body import joint_positions, load_preset, part_poses
 from markerless.body.fit import fit_pose, fit_subject
-from markerless.body.kinematics import axis_angle_matrices
+from markerless.body.kinematics import axis_angle_matrices, standing_height
 from markerless.body.model import parse_preset
 from markerless.errors import InputError
 from markerless.joints import JOINT_INDEX as JI
@@ -24,6 +24,12 @@ def test_default_preset_sizes(model):
     assert all(model.parents[k] < k for k in range(model.K))
     assert model.dof_names[:6] == ("root_tx", "root_ty", "root_tz", "root_yaw", "root_pitch", "root_roll")
     assert np.bincount(model.part_of_dof).tolist() == [6, 3, 3, 1, 3, 1, 3, 1, 3, 1]
+
+
+def test_standing_height_spans_the_rest_pose_from_the_ankles_to_the_head_top(model):
+    j = joint_positions(model, model.rest_state()[None], backend="numpy")[0]
+    assert standing_height(model) == pytest.approx(j[JI["head"], 2] - j[JI["l_ankle"], 2])
+    assert 1500 < standing_height(model) < 1900
 
 
 def test_rest_pose_joints(model):

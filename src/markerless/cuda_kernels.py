@@ -1,8 +1,9 @@
 """The likelihood and forward kinematics on an NVIDIA GPU (``numba.cuda``).
 
 The GPU runs the CPU kernels' own code: the device functions below are the
-Python source of :mod:`markerless.kernels`' serial helpers (``_fk_one``,
-``_view_terms`` and what they call; numba keeps it as ``dispatcher.py_func``),
+Python source of the serial helpers of :mod:`markerless.body.kernels` (``_fk_one``)
+and :mod:`markerless.kernels` (``_view_terms`` and what it calls; numba keeps it
+as ``dispatcher.py_func``),
 compiled a second time, for CUDA, with each helper's calls bound to the CUDA
 twins. So the two targets cannot drift apart; the tests compare them to 1e-9
 (on a GPU, or on numba's CUDA simulator without one).
@@ -29,6 +30,7 @@ import numpy as np
 from numba import cuda
 
 from markerless import kernels
+from markerless.body import kernels as fk_kernels
 
 __all__ = ["LikelihoodKernel", "available", "joint_positions"]
 
@@ -50,21 +52,23 @@ def _simulated() -> bool:
     return bool(config.ENABLE_CUDASIM)
 
 
-def _device_twins(*names: str) -> dict[str, object]:
-    """CUDA device functions compiled from ``kernels``' helpers of these names, callees first.
+def _device_twins(*helpers) -> dict[str, object]:
+    """CUDA device functions compiled from these numba helpers, callees first, by name.
 
     Each twin is the helper's Python code with its globals swapped for a namespace
     in which the helpers it calls are their CUDA twins.
     """
     namespace: dict[str, object] = {"math": math, "BIG": kernels.BIG}
-    for name in names:
-        py = getattr(kernels, name).py_func
-        namespace[name] = cuda.jit(device=True)(types.FunctionType(py.__code__, namespace, name, py.__defaults__))
+    for helper in helpers:
+        py = helper.py_func
+        namespace[py.__name__] = cuda.jit(device=True)(types.FunctionType(py.__code__, namespace, py.__name__,
+                                                                          py.__defaults__))
     return namespace
 
 
-_DEV = _device_twins("_fk_one", "_cone_starts", "_pixel_of", "_pixel", "_project", "_bilinear", "_axis_distance2",
-                     "_charge_uncovered", "_view_terms")
+_DEV = _device_twins(fk_kernels._fk_one, *(getattr(kernels, name) for name in (
+    "_cone_starts", "_pixel_of", "_pixel", "_project", "_bilinear", "_axis_distance2", "_charge_uncovered",
+    "_view_terms")))
 _fk_one, _cone_starts, _view_terms = _DEV["_fk_one"], _DEV["_cone_starts"], _DEV["_view_terms"]
 
 
@@ -97,7 +101,7 @@ def _likelihood_kernel(states, parents, offsets, dof_kind, dof_axis, dof_part, s
 @cuda.jit
 def _joints_kernel(states, parents, offsets, segments, dof_kind, dof_axis, dof_part, joint_parts, joint_at_tip,
                    Rg, tg, out):
-    """Thread n: the evaluation joints of particle n into ``out (N, J, 3)``; see kernels.joint_positions."""
+    """Thread n: the evaluation joints of particle n into ``out (N, J, 3)``; see markerless.body.kernels.joint_positions."""
     n = cuda.grid(1)
     if n >= states.shape[0]:
         return
@@ -122,7 +126,7 @@ class LikelihoodKernel:
     ----------
     model_arrays:
         (parents, offsets, dof_kind, dof_axis, dof_part, starts, segments, radii, depth_ratios),
-        from :func:`kernels.model_arrays` and :func:`kernels.shape_arrays`.
+        from :func:`markerless.body.kernels.model_arrays` and :func:`kernels.shape_arrays`.
     rig_arrays:
         (R (V,3,3), t (V,3), K (V,3,3), dist (V,5)), from :func:`kernels.rig_arrays`.
     samples:
@@ -182,7 +186,7 @@ class LikelihoodKernel:
 
 def joint_positions(model, states: np.ndarray) -> np.ndarray:
     """The GPU twin of :func:`markerless.body.joint_positions`: states (N, D) -> joints (N, J, 3) mm."""
-    parents, offsets, segments, dof_kind, dof_axis, dof_part = kernels.model_arrays(model)
+    parents, offsets, segments, dof_kind, dof_axis, dof_part = fk_kernels.model_arrays(model)
     states = np.ascontiguousarray(states, dtype=np.float64)
     N, K = len(states), len(parents)
     out = cuda.device_array((N, len(model.joint_parts), 3))

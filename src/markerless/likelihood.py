@@ -205,8 +205,9 @@ class EdgeRegionLikelihood:
         self._frame: tuple | None = None  # (observation, padded maps, coverage pixels and counts)
         if backend != "numpy":
             from markerless import kernels
+            from markerless.body.kernels import model_arrays
 
-            parents, offsets, _, dof_kind, dof_axis, dof_part = kernels.model_arrays(model)
+            parents, offsets, _, dof_kind, dof_axis, dof_part = model_arrays(model)
             self._model_arrays = (parents, offsets, dof_kind, dof_axis, dof_part, *kernels.shape_arrays(model))
             self._rig_arrays = kernels.rig_arrays(rig)
             self._samples = kernels.sample_layout(self.layout.edge_s, self.layout.region_s, self.layout.region_q)

@@ -20,9 +20,12 @@ References
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from markerless.body.model import BodyModel
+if TYPE_CHECKING:
+    from markerless.body.model import BodyModel
 
 
 def skew(a: np.ndarray) -> np.ndarray:
@@ -99,12 +102,12 @@ def segment_endpoints(model: BodyModel, R: np.ndarray, t: np.ndarray) -> tuple[n
 def joint_positions(model: BodyModel, states: np.ndarray, backend: str = "numba") -> np.ndarray:
     """The 15 evaluation joints of each state. states (N, D) -> joints (N, J, 3) in mm.
 
-    ``backend="numba"`` runs the fused kernel :func:`markerless.kernels.joint_positions_fast`
+    ``backend="numba"`` runs the fused kernel :func:`markerless.body.kernels.joint_positions_fast`
     (about 10× faster); ``"numpy"`` this module's reference path, which the tests
     compare it with.
     """
     if backend == "numba":
-        from markerless.kernels import joint_positions_fast
+        from markerless.body.kernels import joint_positions_fast
 
         return joint_positions_fast(model, states)
     if backend != "numpy":
@@ -114,3 +117,9 @@ def joint_positions(model: BodyModel, states: np.ndarray, backend: str = "numba"
     parts = np.asarray(model.joint_parts)
     tip = np.asarray(model.joint_at_tip)
     return np.where(tip[None, :, None], end[:, parts], start[:, parts])
+
+
+def standing_height(model: BodyModel) -> float:
+    """Standing height of the rest pose, mm (pelvis-to-ankle plus pelvis-to-head-top)."""
+    j = joint_positions(model, model.rest_state()[None])[0]
+    return float(j[:, 2].max() - j[:, 2].min())

@@ -264,14 +264,6 @@ class BodyModel:
             parts.append(replace(p, length=length, offset=offset, radius=radius))
         return replace(self, parts=tuple(parts), _cache={})
 
-    @property
-    def height(self) -> float:
-        """Standing height of the rest pose, mm (pelvis-to-ankle plus pelvis-to-head-top)."""
-        from markerless.body.kinematics import joint_positions
-
-        j = joint_positions(self, self.rest_state()[None])[0]
-        return float(j[:, 2].max() - j[:, 2].min())
-
 
 def _taper(radius: tuple[float, float], e: float) -> float:
     """The radius ``e`` segment lengths from the proximal joint, r(e) = (1 − e) r0 + e r1."""

@@ -87,7 +87,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from markerless import kernels
+from markerless.body import kernels
 from markerless.body.kinematics import segment_endpoints
 from markerless.dynamics import grid_shape, predict, quantise
 from markerless.errors import InputError
