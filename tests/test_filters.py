@@ -506,7 +506,7 @@ def test_explore_limbs_redraws_whole_arms_onto_the_silhouettes():
     unchecked_hits = score.foreground_hits(np.stack([start, end], axis=2)[np.arange(40)[:, None], arm])
     assert right.any() and not right.all()
     assert hits.mean() > unchecked_hits.mean() + 0.5  # the checked draws lie on the silhouettes far more often
-    with pytest.raises(TypeError, match="foreground_hits"):
+    with pytest.raises(TypeError, match="segment_hits"):
         flt._explore_limbs(y, score.__call__, rng)
 
 

@@ -213,3 +213,23 @@ def test_foreground_hits_counts_the_views_that_see_a_point_on_the_silhouette(mod
     assert hits.shape == (1, 3)
     assert hits[0, 0] == len(rig) and hits[0, 1] == 0
     assert hits[0, 2] <= len(rig) - 1  # not on camera 0's foreground, whatever the others see
+
+
+def test_frame_score_is_a_silhouette_probe_of_segment_points(model, rig, obs, true_state):
+    """segment_hits: the start, middle and end of the named parts' segments, looked up as foreground_hits does."""
+    from markerless.body.kinematics import segment_endpoints
+    from markerless.likelihood import FrameScore
+    from markerless.scoring import SilhouetteProbe
+
+    score = FrameScore(SilhouetteLikelihood(model, rig), obs)
+    assert isinstance(score, SilhouetteProbe) and score.n_views == len(rig)
+    far = true_state.copy()
+    far[model.dof_index("root_tx")] += 5000.0  # the whole body out of every silhouette
+    states = np.stack([true_state, far])  # (2, D)
+    parts = np.array([[0, 2], [0, 2]])  # (2, P = 2): the torso and the left upper arm
+    hits = score.segment_hits(states, parts)
+    assert hits.shape == (2, 2, 3) and hits.dtype.kind == "i"
+    start, end = segment_endpoints(model, *part_poses(model, states))  # (2, K, 3), the numpy reference
+    points = np.stack([start, 0.5 * (start + end), end], axis=2)[np.arange(2)[:, None], parts]  # (2, 2, 3, 3)
+    np.testing.assert_array_equal(hits, foreground_hits(rig, obs.masks, points))
+    assert hits[0, 0, 1] == len(rig) and not hits[1].any()  # the torso's middle is seen; nothing of the far body

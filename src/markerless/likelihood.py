@@ -43,7 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from markerless.body import BodyModel
+from markerless.body import BodyModel, segment_endpoints
+from markerless.body.kernels import part_poses_fast
 from markerless.cameras import Rig
 from markerless.observe import Observation
 from markerless.outline import ProjectedParts, SampleLayout, project_parts
@@ -278,9 +279,9 @@ def foreground_hits(rig: Rig, masks: np.ndarray, points: np.ndarray) -> np.ndarr
 class FrameScore:
     """One frame's likelihood as the filters take it: ``score(states (N, D)) -> LikelihoodResult``.
 
-    It also answers :meth:`foreground_hits`, so that a filter can test proposals against
-    the silhouettes before it spends likelihood evaluations on them (the hierarchical
-    filter's limb exploration).
+    It is also a :class:`~markerless.scoring.SilhouetteProbe` (:meth:`segment_hits`), so
+    that a filter can test proposals against the silhouettes before it spends likelihood
+    evaluations on them (the hierarchical filter's limb exploration).
     """
 
     likelihood: EdgeRegionLikelihood
@@ -296,6 +297,15 @@ class FrameScore:
     def foreground_hits(self, points: np.ndarray) -> np.ndarray:
         """points (..., 3) world mm -> (...) int: in how many views each is on the foreground."""
         return foreground_hits(self.likelihood.rig, self.obs.masks, points)
+
+    def segment_hits(self, states: np.ndarray, parts: np.ndarray) -> np.ndarray:
+        """states (N, D), parts (N, P) int -> (N, P, 3) int: in how many views the start,
+        middle and end of the segment of part ``parts[n, p]`` in state n are on the foreground."""
+        model = self.likelihood.model
+        start, end = segment_endpoints(model, *part_poses_fast(model, states))  # (N, K, 3) each
+        which = np.asarray(parts, dtype=np.int64)[..., None]  # (N, P, 1)
+        s0, s1 = np.take_along_axis(start, which, axis=1), np.take_along_axis(end, which, axis=1)  # (N, P, 3)
+        return self.foreground_hits(np.stack([s0, 0.5 * (s0 + s1), s1], axis=2))  # points (N, P, 3, 3)
 
 
 LIKELIHOODS = {"edge-region": EdgeRegionLikelihood, "silhouette": SilhouetteLikelihood}

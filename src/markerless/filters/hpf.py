@@ -87,8 +87,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from markerless.body import kernels
-from markerless.body.kinematics import segment_endpoints
 from markerless.dynamics import grid_shape, predict, quantise
 from markerless.errors import InputError
 from markerless.filters.base import (
@@ -102,7 +100,7 @@ from markerless.filters.base import (
 )
 from markerless.filters.resampling import resample
 from markerless.filters.weights import as_log_weights, ess, normalise
-from markerless.scoring import ScoreFn
+from markerless.scoring import ScoreFn, SilhouetteProbe
 
 if TYPE_CHECKING:
     from markerless.body.model import BodyModel
@@ -381,8 +379,6 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         # each limb's first two parts (a one-part limb twice): where _explore_limbs looks
         self.limb_first_parts = np.array([np.resize(np.flatnonzero(p), 2) for p in self.limb_parts],
                                          dtype=np.int64).reshape(-1, 2)  # (L, 2)
-        parents, offsets, _, dof_kind, dof_axis, dof_part = kernels.model_arrays(model)
-        self._fk_arrays = (parents, offsets, dof_kind, dof_axis, dof_part)
 
     # ------------------------------------------------------------------ step
     def step(self, score: ScoreFn) -> StepResult:
@@ -481,26 +477,22 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         ``explore_tries`` times (T), and the row takes a draw whose limb lies
         on the foreground in every view (start, middle and end of its first two
         segments), at random among those; failing that, the draw on the
-        foreground most often. Only the masks are looked up
-        (``score.foreground_hits``): no likelihood evaluations.
+        foreground most often. Only the masks are looked up, through the score's
+        :class:`~markerless.scoring.SilhouetteProbe`: no likelihood evaluations.
         """
         n, T = len(y), self.settings.explore_tries
         if n == 0:
             return
-        if not hasattr(score, "foreground_hits"):
-            raise TypeError("explore_limbs needs a score with foreground_hits and n_views "
-                            "(markerless.likelihood.FrameScore)")
+        if not isinstance(score, SilhouetteProbe):
+            raise TypeError("explore_limbs needs a score that answers segment_hits and n_views "
+                            "(markerless.scoring.SilhouetteProbe, e.g. markerless.likelihood.FrameScore)")
         limb = rng.integers(0, len(self.limb_parts), size=n)  # (n,)
         cand = np.repeat(y, T, axis=0)  # (n·T, D)
         redraw = np.repeat(self.limb_dofs[limb], T, axis=0)  # (n·T, D)
         lo, hi = (np.where(redraw, b, 0.0) for b in redraw_range(cand, self.lower, self.upper))
         cand = np.where(redraw, rng.uniform(lo, hi), cand)
-        R, t = kernels.part_poses(cand, *self._fk_arrays)
-        start, end = segment_endpoints(self.model, R, t)  # (n·T, K, 3)
-        which = np.repeat(self.limb_first_parts[limb], T, axis=0)[..., None]  # (n·T, 2, 1)
-        s0, s1 = np.take_along_axis(start, which, axis=1), np.take_along_axis(end, which, axis=1)  # (n·T, 2, 3)
-        points = np.stack([s0, 0.5 * (s0 + s1), s1], axis=2)  # (n·T, 2, 3, 3)
-        hits = score.foreground_hits(points).reshape(n, T, -1)  # (n, T, 6) views with each point on the foreground
+        parts = np.repeat(self.limb_first_parts[limb], T, axis=0)  # (n·T, 2) the limb's first two parts
+        hits = score.segment_hits(cand, parts).reshape(n, T, -1)  # (n, T, 6) views with each point on the foreground
         consistent = (hits == score.n_views).all(axis=2)  # (n, T)
         pick = np.where(consistent.any(axis=1),
                         np.argmax(consistent * rng.random((n, T)), axis=1),  # one consistent draw, at random
