@@ -87,7 +87,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from markerless.dynamics import grid_shape, predict, quantise
+from markerless.dynamics import grid_shape, quantise
 from markerless.errors import InputError
 from markerless.filters.base import (
     ParticleSetFilter,
@@ -98,8 +98,7 @@ from markerless.filters.base import (
     check_positive_int,
     check_resampling,
 )
-from markerless.filters.resampling import resample
-from markerless.filters.weights import as_log_weights, ess, normalise
+from markerless.filters.weights import as_log_weights, ess
 from markerless.scoring import ScoreFn, SilhouetteProbe
 
 if TYPE_CHECKING:
@@ -384,15 +383,12 @@ class HierarchicalParticleFilter(ParticleSetFilter):
     def step(self, score: ScoreFn) -> StepResult:
         """One frame of Algorithm 1: coarse level, fine level, aggregation."""
         self._require_initialised()
-        cfg, st, rng = self.settings, self._state, self.rng
+        cfg, rng = self.settings, self.rng
         n_eval = 0
 
         # ---- coarse level -------------------------------------------------
-        ancestors = resample(cfg.resampling, normalise(st["log_weights"]), self.N, rng)  # ResampleState, eq. (1)
-        s = predict(  # PredictState, eq. (2): s + A (X̂(t) − X̂(t−1)) + B ω, B = diag(δ)
-            st["particles"][ancestors], st["x_hat"], st["x_hat_prev"],
-            A=cfg.A, B=cfg.noise_scale * self.delta, rng=rng, lower=self.lower, upper=self.upper,
-        )
+        # ResampleState by π(t−1), eq. (1); PredictState, eq. (2): s + A (X̂(t) − X̂(t−1)) + B ω, B = diag(δ)
+        s = self._select_and_predict(cfg.resampling, cfg.A, cfg.noise_scale * self.delta)
         s = quantise(s, self.grid_step, self.lower, self.upper)  # §2.1.1: snap to cell centres
         unique, inverse = unique_states(s)  # each distinct quantised state is scored once
         lw_unique = as_log_weights(self._evaluate(score, unique).total)  # CalcWeight, eq. (3)
@@ -441,11 +437,9 @@ class HierarchicalParticleFilter(ParticleSetFilter):
             worst = int(np.argmin(lw))
             s, lw = s.copy(), lw.copy()
             s[worst], lw[worst] = estimate, log_lik
-        self._state = {"particles": s, "log_weights": lw, "x_hat": estimate, "x_hat_prev": st["x_hat"]}
-        return StepResult(
-            estimate=estimate.copy(),
-            log_likelihood=log_lik,
-            n_evaluations=n_eval,
+        return self._finish_step(  # the coarse set and π(t) carry over; X̂(t), X̂(t−1) drive eq. (2)
+            score, s, lw, estimate, log_lik, n_eval,
+            score_estimate=False,  # already scored
             diagnostics={
                 "coarse_estimate": x_c,
                 "coarse_log_likelihood": np.asarray(lw[j]),
