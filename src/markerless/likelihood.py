@@ -48,6 +48,7 @@ from markerless.body.kernels import part_poses_fast
 from markerless.cameras import Rig
 from markerless.observe import Observation
 from markerless.outline import ProjectedParts, SampleLayout, project_parts
+from markerless.schema import COUNT, POSITIVE, check_fields, setting
 from markerless.scoring import LikelihoodResult
 
 
@@ -60,21 +61,16 @@ class LikelihoodSettings:
     foreground pixels Q drawn per view for it. chunk: particles per block (memory).
     """
 
-    sigma_g: float = 0.3
-    sigma_r: float = 0.3
-    n_edge: int = 8
-    n_region: int = 12
-    sigma_m: float = 0.3
-    n_coverage: int = 200
-    chunk: int = 2048
+    sigma_g: float = setting(0.3, rule=POSITIVE)
+    sigma_r: float = setting(0.3, rule=POSITIVE)
+    n_edge: int = setting(8, rule=COUNT)
+    n_region: int = setting(12, rule=COUNT)
+    sigma_m: float = setting(0.3, rule=POSITIVE)
+    n_coverage: int = setting(200, rule=COUNT)
+    chunk: int = setting(2048, rule=COUNT)
 
     def __post_init__(self) -> None:
-        for name in ("sigma_g", "sigma_r", "sigma_m"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("n_edge", "n_region", "n_coverage", "chunk"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        check_fields(self)
 
     @property
     def layout(self) -> SampleLayout:

@@ -73,6 +73,8 @@ from typing import TYPE_CHECKING, Literal
 import cv2
 import numpy as np
 
+from markerless.schema import ODD, ODD_OR_OFF, check_fields, check_value, setting
+
 if TYPE_CHECKING:
     from markerless.io.sequence import Sequence
 
@@ -99,14 +101,6 @@ __all__ = [
 ]
 
 _EPS = 1e-6
-
-
-def _check_odd(name: str, value: int, *, allow_off: bool) -> None:
-    if allow_off and value in (0, 1):
-        return
-    if value < 1 or value % 2 == 0:
-        off = " or 0" if allow_off else ""
-        raise ValueError(f"{name} must be an odd positive integer{off}, got {value}")
 
 
 # --------------------------------------------------------------------------- mask cleanup
@@ -141,8 +135,8 @@ class MaskCleanup:
     max_hole_ratio: float | None = 0.02
 
     def __post_init__(self) -> None:
-        _check_odd("open_size", self.open_size, allow_off=True)
-        _check_odd("close_size", self.close_size, allow_off=True)
+        check_value("int", ODD_OR_OFF, self.open_size, "open_size")
+        check_value("int", ODD_OR_OFF, self.close_size, "close_size")
         if self.max_components < 1:
             raise ValueError(f"max_components must be >= 1, got {self.max_components}")
         if not 0.0 <= self.min_component_ratio <= 1.0:
@@ -325,7 +319,7 @@ class ForegroundParams:
     window_margin: int = 32
 
     def __post_init__(self) -> None:
-        _check_odd("denoise_ksize", self.denoise_ksize, allow_off=True)
+        check_value("int", ODD_OR_OFF, self.denoise_ksize, "denoise_ksize")
         if self.window_margin < 0:
             raise ValueError(f"window_margin must be >= 0, got {self.window_margin}")
         if not 0.0 < self.shadow_min <= 1.0 <= self.highlight_max:
@@ -738,7 +732,7 @@ def edge_map(
     -------
     edges : (H, W) or (V, H, W) float32
     """
-    _check_odd("ksize", ksize, allow_off=False)
+    check_value("int", ODD, ksize, "ksize")
     mask = np.asarray(mask, dtype=bool)
     if mask.ndim not in (2, 3):
         raise ValueError(f"mask must be (H, W) or (V, H, W), got {mask.shape}")
@@ -795,7 +789,7 @@ def region_map(mask: np.ndarray, blur_ksize: int = 0) -> np.ndarray:
     regions : (H, W) or (V, H, W) float32
         1 on the foreground, 0 elsewhere (values in [0, 1] when blurred).
     """
-    _check_odd("blur_ksize", blur_ksize, allow_off=True)
+    check_value("int", ODD_OR_OFF, blur_ksize, "blur_ksize")
     mask = np.asarray(mask, dtype=bool)
     regions = mask.astype(np.float32)
     if blur_ksize <= 1 or regions.size == 0:
@@ -885,8 +879,8 @@ def observe_frame(
     masks = np.ascontiguousarray(masks, dtype=bool)
     if masks.ndim != 3:
         raise ValueError(f"masks must be (V, H, W), got {masks.shape}")
-    _check_odd("edge_ksize", edge_ksize, allow_off=False)
-    _check_odd("region_blur", region_blur, allow_off=True)
+    check_value("int", ODD, edge_ksize, "edge_ksize")
+    check_value("int", ODD_OR_OFF, region_blur, "region_blur")
     V, H, W = masks.shape
     padded = (np.zeros((V, H + 2, W + 2), np.float32), np.zeros((V, H + 2, W + 2), np.float32))
     edges, regions = (p[:, 1:-1, 1:-1] for p in padded)
@@ -919,13 +913,12 @@ class ObserveParams:
 
     foreground: ForegroundParams = field(default_factory=ForegroundParams)
     mog: MogParams = field(default_factory=MogParams)
-    edge_ksize: int = 13
-    edge_sigma: float = 0.0
-    region_blur: int = 0
+    edge_ksize: int = setting(13, rule=ODD)
+    edge_sigma: float = setting(0.0)
+    region_blur: int = setting(0, rule=ODD_OR_OFF)
 
     def __post_init__(self) -> None:
-        _check_odd("edge_ksize", self.edge_ksize, allow_off=False)
-        _check_odd("region_blur", self.region_blur, allow_off=True)
+        check_fields(self)
 
 
 def mask_source(sequence: Sequence, camera: str) -> Literal["masks", "background", "mog"]:

@@ -53,19 +53,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from markerless.dynamics import predict
-from markerless.errors import InputError
 from markerless.filters.annealing import annealing_noise_scales, beta_for_survival, survival_rate
-from markerless.filters.base import (
-    ParticleSetFilter,
-    StepResult,
-    check_bool,
-    check_positive_float,
-    check_positive_int,
-    check_resampling,
-    weighted_mean,
-)
-from markerless.filters.resampling import resample
+from markerless.filters.base import ParticleSetFilter, StepResult, weighted_mean
+from markerless.filters.resampling import RESAMPLERS, resample
 from markerless.filters.weights import as_log_weights, normalise
+from markerless.schema import COUNT, NON_NEGATIVE, OPEN_UNIT, POSITIVE, check_fields, choices, setting
 from markerless.scoring import ScoreFn
 
 if TYPE_CHECKING:
@@ -76,7 +68,7 @@ __all__ = ["AnnealedParticleFilter", "APFSettings"]
 
 @dataclass(frozen=True)
 class APFSettings:
-    """Settings of :class:`AnnealedParticleFilter` (validated on construction).
+    """Settings of :class:`AnnealedParticleFilter` (checked on construction, :mod:`markerless.schema`).
 
     Attributes
     ----------
@@ -99,26 +91,17 @@ class APFSettings:
         Score the estimate once more so that ``log_likelihood`` is its own.
     """
 
-    n_particles: int = 200
-    n_layers: int = 5
-    survival_rate: float = 0.5
-    A: float = 0.2
-    noise_scale: float = 1.0
-    beta_max: float = 1.0
-    resampling: str = "multinomial"
-    score_estimate: bool = False
+    n_particles: int = setting(200, rule=COUNT)
+    n_layers: int = setting(5, rule=COUNT)
+    survival_rate: float = setting(0.5, rule=OPEN_UNIT)
+    A: float = setting(0.2, rule=NON_NEGATIVE)
+    noise_scale: float = setting(1.0, rule=POSITIVE)
+    beta_max: float = setting(1.0, rule=POSITIVE)
+    resampling: str = setting("multinomial", rule=choices(RESAMPLERS))
+    score_estimate: bool = setting(False)
 
     def __post_init__(self) -> None:
-        check_positive_int(self.n_particles, "n_particles")
-        check_positive_int(self.n_layers, "n_layers")
-        check_positive_float(self.survival_rate, "survival_rate")
-        if not self.survival_rate < 1.0:
-            raise InputError(f"must lie in (0, 1), got {self.survival_rate!r}", field="survival_rate")
-        check_positive_float(self.A, "A", allow_zero=True)
-        check_positive_float(self.noise_scale, "noise_scale")
-        check_positive_float(self.beta_max, "beta_max")
-        check_resampling(self.resampling)
-        check_bool(self.score_estimate, "score_estimate")
+        check_fields(self)
 
 
 class AnnealedParticleFilter(ParticleSetFilter):

@@ -41,7 +41,6 @@ Shapes use N particles, D degrees of freedom and K body parts.
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -52,7 +51,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from markerless.dynamics import predict
 from markerless.errors import InputError
-from markerless.filters.resampling import RESAMPLERS, resample
+from markerless.filters.resampling import resample
 from markerless.filters.weights import normalise
 from markerless.scoring import LikelihoodResult, ScoreFn
 
@@ -86,44 +85,6 @@ class StepResult:
     log_likelihood: float
     n_evaluations: int
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
-
-
-# ------------------------------------------------------------------ settings
-def check_positive_int(value: Any, name: str) -> None:
-    """Raise :class:`InputError` (field ``name``) unless ``value`` is an int >= 1."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise InputError(f"must be an integer >= 1, got {value!r}", field=name)
-
-
-def check_positive_float(value: Any, name: str, *, allow_zero: bool = False) -> None:
-    """Raise :class:`InputError` unless ``value`` is a finite real > 0 (>= 0 if allowed)."""
-    ok = (
-        not isinstance(value, bool)
-        and isinstance(value, (int, float, np.integer, np.floating))
-        and math.isfinite(value)
-        and (value >= 0 if allow_zero else value > 0)
-    )
-    if not ok:
-        bound = ">= 0" if allow_zero else "> 0"
-        raise InputError(f"must be a finite number {bound}, got {value!r}", field=name)
-
-
-def check_choice(value: Any, name: str, choices: tuple[str, ...] | Mapping[str, Any]) -> None:
-    """Raise :class:`InputError` unless ``value`` is one of ``choices``."""
-    if not isinstance(value, str) or value not in choices:
-        valid = ", ".join(sorted(choices))
-        raise InputError(f"must be one of {valid}; got {value!r}", field=name)
-
-
-def check_bool(value: Any, name: str) -> None:
-    """Raise :class:`InputError` unless ``value`` is True or False."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise InputError(f"must be true or false, got {value!r}", field=name)
-
-
-def check_resampling(value: Any, name: str = "resampling") -> None:
-    """Raise :class:`InputError` unless ``value`` names a resampling scheme."""
-    check_choice(value, name, RESAMPLERS)
 
 
 # -------------------------------------------------------------------- filter

@@ -41,17 +41,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from markerless.filters.base import (
-    ParticleSetFilter,
-    StepResult,
-    check_bool,
-    check_choice,
-    check_positive_float,
-    check_positive_int,
-    check_resampling,
-    weighted_mean,
-)
+from markerless.filters.base import ParticleSetFilter, StepResult, weighted_mean
+from markerless.filters.resampling import RESAMPLERS
 from markerless.filters.weights import as_log_weights, ess, normalise
+from markerless.schema import COUNT, NON_NEGATIVE, POSITIVE, check_fields, choices, setting
 from markerless.scoring import ScoreFn
 
 if TYPE_CHECKING:
@@ -64,7 +57,7 @@ ESTIMATORS = ("mean", "max")
 
 @dataclass(frozen=True)
 class CondensationSettings:
-    """Settings of :class:`Condensation` (validated on construction).
+    """Settings of :class:`Condensation` (checked on construction, :mod:`markerless.schema`).
 
     Attributes
     ----------
@@ -84,20 +77,15 @@ class CondensationSettings:
         (one extra evaluation per frame).
     """
 
-    n_particles: int = 1500
-    A: float = 0.2
-    noise_scale: float = 1.0
-    resampling: str = "multinomial"
-    estimator: str = "mean"
-    score_estimate: bool = False
+    n_particles: int = setting(1500, rule=COUNT)
+    A: float = setting(0.2, rule=NON_NEGATIVE)
+    noise_scale: float = setting(1.0, rule=POSITIVE)
+    resampling: str = setting("multinomial", rule=choices(RESAMPLERS))
+    estimator: str = setting("mean", rule=choices(ESTIMATORS))
+    score_estimate: bool = setting(False)
 
     def __post_init__(self) -> None:
-        check_positive_int(self.n_particles, "n_particles")
-        check_positive_float(self.A, "A", allow_zero=True)
-        check_positive_float(self.noise_scale, "noise_scale")
-        check_resampling(self.resampling)
-        check_choice(self.estimator, "estimator", ESTIMATORS)
-        check_bool(self.score_estimate, "score_estimate")
+        check_fields(self)
 
 
 class Condensation(ParticleSetFilter):

@@ -89,16 +89,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from markerless.dynamics import grid_shape, quantise
 from markerless.errors import InputError
-from markerless.filters.base import (
-    ParticleSetFilter,
-    StepResult,
-    check_bool,
-    check_choice,
-    check_positive_float,
-    check_positive_int,
-    check_resampling,
-)
+from markerless.filters.base import ParticleSetFilter, StepResult
+from markerless.filters.resampling import RESAMPLERS
 from markerless.filters.weights import as_log_weights, ess
+from markerless.schema import COUNT, FRACTION, NON_NEGATIVE, PART_NAMES, POSITIVE, check_fields, choices, setting
 from markerless.scoring import ScoreFn, SilhouetteProbe
 
 if TYPE_CHECKING:
@@ -119,7 +113,7 @@ AGGREGATIONS = ("paper", "tree", "greedy")
 
 @dataclass(frozen=True)
 class HPFSettings:
-    """Settings of :class:`HierarchicalParticleFilter` (validated on construction).
+    """Settings of :class:`HierarchicalParticleFilter` (checked on construction, :mod:`markerless.schema`).
 
     Attributes
     ----------
@@ -179,45 +173,28 @@ class HPFSettings:
         evaluations (plus the aggregation's).
     """
 
-    n_coarse: int = 300
-    n_fine: int = 500
-    A: float = 0.2
-    noise_scale: float = 1.0
-    grid_scale: float = 1.0
-    fine_scale: float = 1.0
-    aggregation: str = "paper"
-    resampling: str = "multinomial"
-    fine_rounds: int = 1
-    fine_shrink: float = 0.6
-    feedback: bool = False
-    explore: float = 0.0
-    explore_first: bool = False
-    explore_limbs: tuple[str, ...] = ()
-    explore_limb_share: float = 0.5
-    explore_tries: int = 16
-    search_limbs: tuple[str, ...] = ()
-    limb_search: float = 0.0
-    search_margin: float = 0.5
+    n_coarse: int = setting(300, rule=COUNT)
+    n_fine: int = setting(500, rule=COUNT)
+    A: float = setting(0.2, rule=NON_NEGATIVE)
+    noise_scale: float = setting(1.0, rule=POSITIVE)
+    grid_scale: float = setting(1.0, rule=POSITIVE)
+    fine_scale: float = setting(1.0, rule=POSITIVE)
+    aggregation: str = setting("paper", rule=choices(AGGREGATIONS))
+    resampling: str = setting("multinomial", rule=choices(RESAMPLERS))
+    fine_rounds: int = setting(1, rule=COUNT)
+    fine_shrink: float = setting(0.6, rule=POSITIVE)
+    feedback: bool = setting(False)
+    explore: float = setting(0.0, rule=FRACTION)
+    explore_first: bool = setting(False)
+    explore_limbs: tuple[str, ...] = setting((), rule=PART_NAMES)
+    explore_limb_share: float = setting(0.5, rule=FRACTION)
+    explore_tries: int = setting(16, rule=COUNT)
+    search_limbs: tuple[str, ...] = setting((), rule=PART_NAMES)
+    limb_search: float = setting(0.0, rule=FRACTION)
+    search_margin: float = setting(0.5, rule=NON_NEGATIVE)
 
     def __post_init__(self) -> None:
-        check_positive_int(self.n_coarse, "n_coarse")
-        check_positive_int(self.n_fine, "n_fine")
-        check_positive_float(self.A, "A", allow_zero=True)
-        check_positive_float(self.noise_scale, "noise_scale")
-        check_positive_float(self.grid_scale, "grid_scale")
-        check_positive_float(self.fine_scale, "fine_scale")
-        check_choice(self.aggregation, "aggregation", AGGREGATIONS)
-        check_resampling(self.resampling)
-        check_bool(self.feedback, "feedback")
-        check_positive_int(self.fine_rounds, "fine_rounds")
-        check_positive_float(self.fine_shrink, "fine_shrink")
-        check_positive_int(self.explore_tries, "explore_tries")
-        check_positive_float(self.search_margin, "search_margin", allow_zero=True)
-        for name in ("explore", "explore_limb_share", "limb_search"):
-            value = getattr(self, name)
-            check_positive_float(value, name, allow_zero=True)
-            if value > 1:
-                raise InputError(f"must be a fraction in [0, 1], got {value}", field=name)
+        check_fields(self)
         if self.limb_search > 0 and not self.search_limbs:
             raise InputError("limb_search needs the limbs to search (search_limbs)", field="search_limbs")
         left = self.n_fine - self.n_search
