@@ -116,6 +116,7 @@ import cv2
 import numpy as np
 
 from markerless.errors import InputError
+from markerless.io.toml_text import toml_list, toml_string
 
 __all__ = [
     "Camera",
@@ -838,32 +839,6 @@ def load_calibration(path: str | Path) -> Rig:
     return parse_calibration(doc, path)
 
 
-def _toml_string(s: str) -> str:
-    out = []
-    for c in s:
-        if c in '"\\':
-            out.append("\\" + c)
-        elif ord(c) < 32 or ord(c) == 127:
-            out.append(f"\\u{ord(c):04X}")
-        else:
-            out.append(c)
-    return '"' + "".join(out) + '"'
-
-
-def _toml_float(x: float, exp10: int = 0) -> str:
-    """Shortest round-trip text of ``x * 10**exp10``, moving the decimal point exactly."""
-    text = repr(float(x))
-    if exp10:
-        text = str(Decimal(text).scaleb(exp10))
-    if not any(c in text for c in ".eE"):
-        text += ".0"
-    return text
-
-
-def _toml_list(values: Iterable[float], exp10: int = 0) -> str:
-    return "[" + ", ".join(_toml_float(v, exp10) for v in values) + "]"
-
-
 def format_calibration(rig: Rig, units: str = "mm") -> str:
     """The calibration.toml text of a rig (aniposelib layout plus ``[metadata] units``).
 
@@ -891,15 +866,15 @@ def format_calibration(rig: Rig, units: str = "mm") -> str:
     for i, cam in enumerate(rig):
         lines += [
             f"[cam_{i}]",
-            f"name = {_toml_string(cam.name)}",
+            f"name = {toml_string(cam.name)}",
             f"size = [{cam.size[0]}, {cam.size[1]}]",
-            "matrix = [" + ", ".join(_toml_list(row) for row in cam.K) + "]",
-            f"distortions = {_toml_list(cam.dist)}",
-            f"rotation = {_toml_list(cam.rvec)}",
-            f"translation = {_toml_list(cam.tvec, exp10)}",
+            "matrix = [" + ", ".join(toml_list(row) for row in cam.K) + "]",
+            f"distortions = {toml_list(cam.dist)}",
+            f"rotation = {toml_list(cam.rvec)}",
+            f"translation = {toml_list(cam.tvec, exp10)}",
             "",
         ]
-    lines += ["[metadata]", f"units = {_toml_string(units)}", ""]
+    lines += ["[metadata]", f"units = {toml_string(units)}", ""]
     return "\n".join(lines)
 
 

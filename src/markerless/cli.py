@@ -437,6 +437,7 @@ def _synth_cached(out: Path, motion: Path | None, frames: int, cameras: int, see
     import tomllib
 
     from markerless.cameras import default_rig
+    from markerless.io.toml_text import toml_value
     from markerless.synth.sequence import SynthSettings, synthesize
 
     recipe = {"motion": str(motion) if motion else "gait", "frames": frames, "cameras": cameras, "seed": seed}
@@ -450,7 +451,7 @@ def _synth_cached(out: Path, motion: Path | None, frames: int, cameras: int, see
         task = progress.add_task(f"render {name}", total=len(joints))
         synthesize(joints, fps, out, rig, SynthSettings(seed=seed), name=name, rng=np.random.default_rng(seed),
                    progress=lambda done, total: progress.update(task, completed=done), overwrite=True)
-    stamp.write_text("".join(f"{k} = {v!r}\n".replace("'", '"') for k, v in recipe.items()))
+    stamp.write_text("".join(f"{k} = {toml_value(v)}\n" for k, v in recipe.items()))
     return out
 
 

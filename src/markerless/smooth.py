@@ -42,7 +42,6 @@ References
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,6 +55,7 @@ from markerless.errors import InputError
 from markerless.export import run_fps, write_model_bvh
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter
 from markerless.io.run import load_run
+from markerless.io.toml_text import toml_float, toml_string
 from markerless.track import angles_row
 
 __all__ = ["DEFAULT_CUTOFF_HZ", "SmoothResult", "lowpass_states", "min_frames", "smooth_run"]
@@ -215,5 +215,5 @@ def _smoothed_toml(src: Path, cutoff_hz: float, order: int, fps: float) -> str:
     text = path.read_text(encoding="utf-8") if path.is_file() else ""
     return (text.rstrip("\n") + "\n\n# `markerless smooth`: the states of the run in `source` "
             "(tracked with the settings above),\n# low-passed over time (markerless.smooth).\n"
-            f"[smoothing]\nsource = {json.dumps(str(src.resolve()))}\ncutoff_hz = {float(cutoff_hz)!r}\n"
-            f"order = {order}\nfps = {float(fps)!r}\n")
+            f"[smoothing]\nsource = {toml_string(str(src.resolve()))}\ncutoff_hz = {toml_float(cutoff_hz)}\n"
+            f"order = {order}\nfps = {toml_float(fps)}\n")

@@ -40,6 +40,7 @@ from markerless.filters import FILTERS, make_filter
 from markerless.filters.hpf import AGGREGATIONS
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter, read_joints_csv
 from markerless.io.sequence import Sequence, open_sequence
+from markerless.io.toml_text import toml_string, toml_value
 from markerless.joints import JOINT_NAMES
 from markerless.likelihood import DEVICES, LIKELIHOODS, FrameScore, LikelihoodSettings, make_likelihood
 from markerless.observe import ObserveParams, iter_observations, prefetch
@@ -171,12 +172,12 @@ class TrackConfig:
 
     def to_toml(self, sequence: Path) -> str:
         lines = ["# The run that produced this folder: `markerless track --config run.toml` repeats it.",
-                 "[run]", f'version = "{__version__}"', f"sequence = {_toml_str(str(sequence))}", "", "[config]"]
+                 "[run]", f'version = "{__version__}"', f"sequence = {toml_string(str(sequence))}", "", "[config]"]
         for f in fields(self):
             value = getattr(self, f.name)
             if value is None:
                 continue  # TOML has no null: absent means "None"
-            lines.append(f"{f.name} = {_toml_value(value)}")
+            lines.append(f"{f.name} = {toml_value(value)}")
         return "\n".join(lines) + "\n"
 
     @classmethod
@@ -270,20 +271,6 @@ def _checked_setting(name: str, kind: str, value):
             raise InputError(f"must be a list of {what} names, got {show_value(value)}", field=name)
         return tuple(value)
     raise TypeError(f"TrackConfig.{name}: no check for the annotation {kind!r}")  # a new field: add its check
-
-
-def _toml_str(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
-
-
-def _toml_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return _toml_str(value)
-    if isinstance(value, (tuple, list)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    return repr(value)
 
 
 @dataclass

@@ -83,6 +83,7 @@ import numpy as np
 
 from markerless.cameras import Camera, Rig, save_calibration
 from markerless.errors import InputError
+from markerless.io.toml_text import toml_float, toml_string
 
 if TYPE_CHECKING:
     from markerless.io.sequence import Sequence as SequenceFolder
@@ -444,11 +445,6 @@ def _place(src: Path, dst: Path, link: bool) -> None:
         shutil.copyfile(src, dst)
 
 
-def _toml_string(text: str) -> str:
-    return '"' + "".join("\\" + c if c in '"\\' else f"\\u{ord(c):04X}" if ord(c) < 32 or ord(c) == 127 else c
-                         for c in text) + '"'
-
-
 def _plate(source: Path, camera: str, size: tuple[int, int], n: int = 9) -> np.ndarray:
     """The per-pixel median of the first ≤ n frames of a background video or image folder: (H, W, 3) uint8."""
     if source.is_dir():
@@ -663,8 +659,8 @@ def import_humaneva(
                 (tmp / "background").mkdir(exist_ok=True)
                 _write(tmp / "background" / f"{s.name}.png", _plate(s.background, s.name, sizes[s.name]))
         save_calibration(rig, tmp / "calibration.toml")
-        (tmp / "sequence.toml").write_text(f"[sequence]\nname = {_toml_string(name or trial or dst.name)}\n"
-                                          f"fps = {float(fps)!r}\nframes = {n_frames}\n", encoding="utf-8")
+        (tmp / "sequence.toml").write_text(f"[sequence]\nname = {toml_string(name or trial or dst.name)}\n"
+                                          f"fps = {toml_float(fps)}\nframes = {n_frames}\n", encoding="utf-8")
         for csv_path, target in ((init_joints, "init_joints.csv"), (groundtruth, "groundtruth.csv")):
             if csv_path is not None:
                 shutil.copyfile(csv_path, tmp / target)

@@ -58,6 +58,7 @@ import numpy as np
 from markerless.cameras import Rig, load_calibration, save_calibration
 from markerless.errors import InputError
 from markerless.io.joints_csv import read_joints_csv, write_joints_csv
+from markerless.io.toml_text import toml_float, toml_string
 
 __all__ = [
     "CameraFiles",
@@ -716,15 +717,6 @@ def open_sequence(path: str | Path) -> Sequence:
 # --------------------------------------------------------------------------- writing
 
 
-def _toml_string(text: str) -> str:
-    """A TOML basic string: quotes, backslashes and control characters escaped."""
-    escaped = "".join(
-        "\\" + c if c in '"\\' else (f"\\u{ord(c):04X}" if ord(c) < 32 or ord(c) == 127 else c)
-        for c in text
-    )
-    return f'"{escaped}"'
-
-
 def _write_image(path: Path, image: np.ndarray) -> None:
     """Write an image; the suffix picks PNG or JPEG (quality 95)."""
     params = [cv2.IMWRITE_JPEG_QUALITY, 95] if path.suffix == ".jpg" else []
@@ -804,8 +796,8 @@ class SequenceWriter:
     def _write_sequence_toml(self, frames: int | None) -> None:
         lines = [
             "[sequence]",
-            f"name = {_toml_string(self.name)}",
-            f"fps = {self.fps!r}",
+            f"name = {toml_string(self.name)}",
+            f"fps = {toml_float(self.fps)}",
         ]
         if frames is not None:
             lines.append(f"frames = {frames}")

@@ -62,6 +62,7 @@ from markerless.cameras import Rig
 from markerless.errors import InputError
 from markerless.io.joints_csv import JointsCsvWriter
 from markerless.io.sequence import SequenceWriter
+from markerless.io.toml_text import toml_float, toml_value
 from markerless.joints import JOINT_INDEX, JOINT_NAMES
 from markerless.synth.render import (
     EXTRA_SHAPES,
@@ -293,25 +294,17 @@ def centre_motion(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 
-def _toml_value(value: object) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    return repr(value)
-
-
 def _write_settings(path: Path, settings: SynthSettings, n_frames: int, fps: float, name: str) -> None:
     lines = [
         "# How this synthetic sequence was made (markerless.synth.sequence.synthesize).",
         "[synth]",
-        f"name = {_toml_value(name)}",
+        f"name = {toml_value(name)}",
         f"frames = {n_frames}",
-        f"fps = {fps!r}",
-        f"markerless_version = {_toml_value(markerless.__version__)}",
+        f"fps = {toml_float(fps)}",
+        f"markerless_version = {toml_value(markerless.__version__)}",
         "",
         "[settings]",
-        *(f"{key} = {_toml_value(value)}" for key, value in asdict(settings).items()),
+        *(f"{key} = {toml_value(value)}" for key, value in asdict(settings).items()),
         "",
     ]
     path.write_text("\n".join(lines), encoding="utf-8")
