@@ -30,8 +30,8 @@ from _common import append_rows, machine
 from markerless.body.fit import fit_subject
 from markerless.body import load_preset
 from markerless.cameras import default_rig
+from markerless.config import make_filter
 from markerless.dynamics import load_delta
-from markerless.filters import make_filter
 from markerless.io.joints_csv import read_joints_csv
 from markerless.io.sequence import open_sequence
 from markerless.likelihood import LIKELIHOODS, FrameScore
@@ -61,7 +61,7 @@ def filter_times(seq_path: Path, config: TrackConfig) -> tuple[list[float], floa
     _, init = read_joints_csv(seq.init_joints_path)
     fit = fit_subject(load_preset(), init[0])
     lik = LIKELIHOODS[config.likelihood](fit.model, seq.rig, config.likelihood_settings)
-    flt = make_filter(config, fit.model, load_delta(fit.model))
+    flt = make_filter(config, fit.model, load_delta(fit.model), n_views=len(seq.rig))
     flt.initialise(fit.state, np.random.default_rng(0))
     times, evals = [], []
     for _, obs in iter_observations(seq, ObserveParams()):

@@ -9,7 +9,6 @@ kinematic chain, like an image would, to exercise the tree aggregation.
 
 from __future__ import annotations
 
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -27,7 +26,6 @@ from markerless.filters import (
     HierarchicalParticleFilter,
     HPFSettings,
     LikelihoodResult,
-    make_filter,
 )
 from markerless.filters.annealing import survival_rate
 from markerless.body import joint_positions, part_poses
@@ -203,18 +201,6 @@ def test_filter_checks_delta_state_and_score():
         flt.step(lambda X: LikelihoodResult(np.zeros(len(X)), np.zeros((len(X), 2))))
     with pytest.raises(TypeError):
         flt.step(lambda X: np.zeros(len(X)))
-
-
-def test_make_filter_reads_cli_options():
-    cfg = SimpleNamespace(filter="hpf", coarse=11, fine=22, aggregation="tree", particles=5, layers=2)
-    flt = make_filter(cfg, TOY, TOY_DELTA)
-    assert isinstance(flt, HierarchicalParticleFilter)
-    assert (flt.N, flt.M, flt.settings.aggregation) == (11, 22, "tree")
-    apf = make_filter(SimpleNamespace(filter="apf", particles=7, layers=2), TOY, TOY_DELTA)
-    assert isinstance(apf, AnnealedParticleFilter) and apf.settings.n_layers == 2
-    assert isinstance(make_filter(SimpleNamespace(filter="condensation"), TOY, TOY_DELTA), Condensation)
-    with pytest.raises(InputError, match="unknown filter"):
-        make_filter(SimpleNamespace(filter="kalman"), TOY, TOY_DELTA)
 
 
 def test_default_delta_is_loaded_when_none():

@@ -84,7 +84,6 @@ import glob as globlib
 import hashlib
 import itertools
 import json
-import math
 import os
 import shutil
 import time
@@ -101,7 +100,7 @@ from typing import Any
 import numpy as np
 
 from markerless.errors import InputError
-from markerless.track import TrackConfig
+from markerless.config import TrackConfig, check_setting, check_sweep, parse_assignments
 
 __all__ = [
     "DEFAULT_LABEL",
@@ -112,7 +111,6 @@ __all__ = [
     "SequenceSpec",
     "SUMMARY_COLUMNS",
     "batch_command",
-    "coerce_setting",
     "config_digest",
     "find_sequences",
     "job_label",
@@ -139,10 +137,6 @@ SUMMARY_COLUMNS: tuple[str, ...] = (
 
 DEFAULT_LABEL = "default"
 """The settings folder of a job without swept settings."""
-
-_CONFIG_TYPES: dict[str, str] = {f.name: str(f.type) for f in fields(TrackConfig)}
-"""TrackConfig field -> its annotation (a string: the module uses postponed annotations)."""
-
 
 # --------------------------------------------------------------------------- data
 
@@ -278,109 +272,18 @@ class JobResult:
 # --------------------------------------------------------------------------- settings values
 
 
-def _type_name(value: Any) -> str:
-    return type(value).__name__
-
-
-def coerce_setting(key: str, value: Any, **where: Any) -> Any:
-    """Check one TrackConfig setting from a manifest or ``--set`` and give it its field's type.
-
-    The type is read from the field's annotation (``int``, ``float``, ``str``,
-    ``bool``, ``tuple[str, ...]``, optionally ``| None``); integers are accepted
-    for floats, a comma-separated string for a tuple of names.
-
-    Parameters
-    ----------
-    key:
-        A :class:`~markerless.track.TrackConfig` field name.
-    value:
-        The value as TOML parsed it.
-    where:
-        ``path=``/``field=`` for the error message.
-
-    Raises
-    ------
-    InputError
-        Unknown key, or a value of the wrong type.
-    """
-    if key not in _CONFIG_TYPES:
-        raise InputError(f"unknown setting {key!r}; settings are {sorted(_CONFIG_TYPES)}", **where)
-    kind = _CONFIG_TYPES[key].split("|")[0].strip()
-    if kind.startswith("tuple"):
-        if isinstance(value, str):
-            value = [v.strip() for v in value.split(",") if v.strip()]
-        if not isinstance(value, list | tuple) or not all(isinstance(v, str) and v for v in value):
-            raise InputError(f"{key} must be a list of names, got {value!r}", **where)
-        return tuple(value)
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise InputError(f"{key} must be true or false, got {value!r}", **where)
-        return value
-    if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise InputError(f"{key} must be an integer, got {value!r} ({_type_name(value)})", **where)
-        return value
-    if kind == "float":
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-            raise InputError(f"{key} must be a finite number, got {value!r}", **where)
-        return float(value)
-    if kind == "str" and not isinstance(value, str):
-        raise InputError(f"{key} must be a string, got {value!r} ({_type_name(value)})", **where)
-    return value
-
-
 def _settings_table(raw: Any, **where: Any) -> dict[str, Any]:
     if not isinstance(raw, Mapping):
         raise InputError(f"expected a table, got {raw!r}", **where)
     field_name = where.pop("field")
-    return {k: coerce_setting(k, v, field=f"{field_name}.{k}", **where) for k, v in raw.items()}
+    return {k: check_setting(k, v, field=f"{field_name}.{k}", **where) for k, v in raw.items()}
 
 
 def _sweep_table(raw: Any, **where: Any) -> dict[str, tuple]:
     if not isinstance(raw, Mapping):
         raise InputError(f"expected a table, got {raw!r}", **where)
     field_name = where.pop("field")
-    out: dict[str, tuple] = {}
-    for key, values in raw.items():
-        at = dict(field=f"{field_name}.{key}", **where)
-        if not isinstance(values, list) or not values:
-            raise InputError(f"a sweep needs a non-empty list of values, got {values!r}", **at)
-        coerced = [coerce_setting(key, v, **at) for v in values]
-        if len(set(coerced)) != len(coerced):
-            raise InputError(f"values repeat in {values!r}", **at)
-        out[key] = tuple(coerced)
-    return out
-
-
-def _parse_value(text: str) -> Any:
-    """A command-line value as TOML reads it (``50``, ``0.5``, ``["C1"]``), else the bare string."""
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except ValueError:
-        return text.strip()
-
-
-def parse_assignments(items: Iterable[str], *, sweep: bool, option: str) -> dict[str, Any]:
-    """Parse ``--set key=value`` / ``--sweep key=v1,v2`` options.
-
-    Returns a ``[settings]``-like dict (``sweep=False``) or a ``[sweep]``-like
-    dict of tuples (``sweep=True``; values split at commas, or a TOML list).
-    """
-    out: dict[str, Any] = {}
-    for item in items:
-        key, eq, text = item.partition("=")
-        key = key.strip()
-        if not eq or not key:
-            raise InputError(f"expected KEY=VALUE, got {item!r}", field=option)
-        if key in out:
-            raise InputError(f"{key} is given twice", field=option)
-        if not sweep:
-            out[key] = coerce_setting(key, _parse_value(text), field=f"{option} {key}")
-            continue
-        parsed = _parse_value(text) if text.strip().startswith("[") else [
-            _parse_value(t) for t in text.split(",") if t.strip()]
-        out.update(_sweep_table({key: parsed}, field=option))
-    return out
+    return {k: check_sweep(k, v, field=f"{field_name}.{k}", **where) for k, v in raw.items()}
 
 
 # --------------------------------------------------------------------------- sources

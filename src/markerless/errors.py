@@ -23,6 +23,11 @@ class InputError(MarkerlessError, ValueError):
         What is wrong, in plain words.
     path, camera, frame, field:
         Where it is wrong; each given part is prefixed to the message.
+
+    Attributes
+    ----------
+    message:
+        What is wrong, without where (to raise it again for another place).
     """
 
     def __init__(
@@ -34,6 +39,7 @@ class InputError(MarkerlessError, ValueError):
         frame: int | None = None,
         field: str | None = None,
     ) -> None:
+        self.message = message
         self.path = None if path is None else Path(path)
         self.camera = camera
         self.frame = frame

@@ -8,269 +8,37 @@ Results are written as frames complete: ``joints3d.csv`` and ``angles.csv``
 gain one flushed row per frame, so an interrupted run keeps what it computed.
 Every ``checkpoint_every`` frames the new frames' arrays and the filter's and
 generator's state go to ``OUT/checkpoint/``, from which ``--resume`` continues
-bit for bit; ``track.npz`` is written when the run ends, and ``motion.bvh`` (the fitted skeleton and its rotations, for Blender)
-is written at the end. ``run.toml`` holds the exact configuration, seed and version; running
-the same configuration again reproduces the outputs bit for bit.
+bit for bit; ``track.npz`` and ``motion.bvh`` (the fitted skeleton and its
+rotations, for Blender) are written when the run ends. ``run.toml`` holds the
+exact configuration (:class:`markerless.config.TrackConfig`), seed and version;
+running the same configuration again reproduces the outputs bit for bit.
 """
 
 from __future__ import annotations
 
 import functools
 import json
-import math
 import os
 import re
 import shutil
 import time
-import tomllib
-from dataclasses import dataclass, field, fields, replace
-from numbers import Integral, Real
 from collections.abc import Callable, Sequence as SequenceOf
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from markerless import __version__
 from markerless.body import BodyModel, joint_positions, load_preset
 from markerless.body.fit import fit_subject
+from markerless.config import TrackConfig, make_filter
 from markerless.dynamics import load_delta
-from markerless.errors import InputError, show_value
+from markerless.errors import InputError
 from markerless.export import write_model_bvh
-from markerless.filters import FILTERS, make_filter
-from markerless.filters.hpf import AGGREGATIONS
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter, read_joints_csv
 from markerless.io.sequence import Sequence, open_sequence
-from markerless.io.toml_text import toml_string, toml_value
 from markerless.joints import JOINT_NAMES
-from markerless.likelihood import DEVICES, LIKELIHOODS, FrameScore, LikelihoodSettings, make_likelihood
-from markerless.observe import ObserveParams, iter_observations, prefetch
-
-
-@dataclass(frozen=True)
-class TrackConfig:
-    """Everything that determines a tracking run (written to ``run.toml``).
-
-    filter: "hpf" | "condensation" | "apf". coarse, fine: N and M of the
-    hierarchical filter. particles: N of Condensation and the APF (per layer).
-    layers: APF layers. aggregation: "paper" | "tree" | "greedy" (hierarchical
-    filter). explore: fraction of fine particles with one rotation redrawn
-    within its limits (explore_first: in the first fine round only);
-    explore_limbs: parts (e.g. l_uarm, r_uarm) whose whole subtree
-    explore_limb_share of those particles redraw instead, checked on the
-    silhouettes (HPFSettings; default none, docs/tuning.md);
-    search_limbs, limb_search, search_margin: the limbs searched after the
-    first fine round, the fraction of the M fine evaluations spent on it, and
-    the log-likelihood a draw must gain to be kept (HPFSettings); only with
-    at least search_min_views views (with fewer, a wrong limb lies inside
-    every silhouette too often: docs/tuning.md);
-    feedback: X̂(t) joins the coarse set. fine_rounds,
-    fine_shrink: see HPFSettings. The defaults (greedy, feedback, 3 fine
-    rounds with fine_scale 1.5, A = 0, noise_scale 2, explore 0.4 in the first
-    round, limb_search 0.4) are not the paper's Algorithm 1 — that is
-    aggregation "paper", feedback false, 1 fine round, fine_scale 1, A = 0.2,
-    noise_scale 1, explore 0, limb_search 0 — and were chosen in
-    docs/tuning.md (``benchmarks/tune.py``).
-    likelihood: "edge-region" (eq. 3) | "silhouette" (eq. 3 + mismatch).
-    delta_scale: factor on the learned quantisation steps δ. delta_file: a
-    TOML file of δ (``markerless learn-delta``; empty: the shipped δ). A: velocity gain
-    of eq. (2) (paper 0.2). noise_scale: B = noise_scale · diag(δ) in eq. (2)
-    (paper 1). fine_scale: D = fine_scale · diag(δ) in eq. (5) (paper 1).
-    grid_scale: quantisation step = grid_scale · δ. views: camera names
-    (empty: all). seed: of the run's numpy Generator.
-    start, stop: frames. edge_ksize: the gradient map's Gaussian, odd (paper:
-    5; the default 13 tolerates the model's shape error, docs/tuning.md).
-    device: "cpu" | "cuda", where the likelihood runs (without a GPU, "cuda"
-    warns and runs on the CPU; ``track.npz`` records where it ran).
-
-    Every setting is checked against its annotation when a config is built
-    (from the CLI, ``run.toml`` or a batch manifest): ints are integers, not
-    booleans; floats accept integers, are stored as floats and must be finite;
-    strings are strings; views is a list or tuple of strings, stored as a
-    tuple; stop is absent (None) or greater than start; seed and start are
-    >= 0. A bad value raises :class:`InputError` naming the field.
-    """
-
-    filter: str = "hpf"
-    coarse: int = 300
-    fine: int = 500
-    particles: int = 1000
-    layers: int = 5
-    aggregation: str = "greedy"
-    likelihood: str = "silhouette"
-    delta_scale: float = 1.0
-    delta_file: str = ""
-    A: float = 0.0
-    noise_scale: float = 2.0
-    fine_scale: float = 1.5
-    grid_scale: float = 1.0
-    feedback: bool = True
-    fine_rounds: int = 3
-    fine_shrink: float = 0.6
-    explore: float = 0.4
-    explore_first: bool = True
-    explore_limbs: tuple[str, ...] = ()
-    explore_limb_share: float = 0.5
-    search_limbs: tuple[str, ...] = ("l_uarm", "r_uarm", "l_thigh", "r_thigh")
-    limb_search: float = 0.4
-    search_margin: float = 0.5
-    search_min_views: int = 3
-    views: tuple[str, ...] = ()
-    seed: int = 0
-    start: int = 0
-    stop: int | None = None
-    body: str = "default"
-    sigma_g: float = LikelihoodSettings.sigma_g
-    sigma_r: float = LikelihoodSettings.sigma_r
-    sigma_m: float = LikelihoodSettings.sigma_m
-    n_edge: int = LikelihoodSettings.n_edge
-    n_region: int = LikelihoodSettings.n_region
-    edge_ksize: int = ObserveParams.edge_ksize
-    device: str = "cpu"
-    checkpoint_every: int = 25
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            object.__setattr__(self, f.name, _checked_setting(f.name, _SETTING_TYPES[f.name], getattr(self, f.name)))
-        if self.filter not in FILTERS:
-            raise InputError(f"unknown filter {self.filter!r}; choose one of {sorted(FILTERS)}", field="filter")
-        if self.likelihood not in LIKELIHOODS:
-            raise InputError(f"unknown likelihood {self.likelihood!r}; choose one of {sorted(LIKELIHOODS)}", field="likelihood")
-        if self.device not in DEVICES:
-            raise InputError(f"device must be one of {list(DEVICES)}, got {self.device!r}", field="device")
-        if self.aggregation not in AGGREGATIONS:
-            raise InputError(f"aggregation must be one of {list(AGGREGATIONS)}, got {self.aggregation!r}",
-                             field="aggregation")
-        for name in ("coarse", "fine", "particles", "layers", "fine_rounds", "n_edge", "n_region", "checkpoint_every",
-                     "search_min_views"):
-            if getattr(self, name) < 1:
-                raise InputError(f"must be at least 1, got {getattr(self, name)}", field=name)
-        for name in ("seed", "start"):
-            if getattr(self, name) < 0:
-                raise InputError(f"must be at least 0, got {getattr(self, name)}", field=name)
-        if self.stop is not None and self.stop <= self.start:
-            raise InputError(f"must be greater than start = {self.start} (or absent: to the end), got {self.stop}",
-                             field="stop")
-        if self.edge_ksize < 1 or self.edge_ksize % 2 == 0:
-            raise InputError(f"must be an odd positive integer, got {self.edge_ksize}", field="edge_ksize")
-        for name in ("explore", "explore_limb_share", "limb_search"):
-            if not 0 <= getattr(self, name) <= 1:
-                raise InputError(f"must be a fraction in [0, 1], got {getattr(self, name)}", field=name)
-        if self.search_margin < 0:
-            raise InputError(f"must be at least 0, got {self.search_margin}", field="search_margin")
-        for name in ("delta_scale", "sigma_g", "sigma_r", "sigma_m"):
-            if not getattr(self, name) > 0:
-                raise InputError(f"must be positive, got {getattr(self, name)}", field=name)
-
-    @property
-    def likelihood_settings(self) -> LikelihoodSettings:
-        return LikelihoodSettings(sigma_g=self.sigma_g, sigma_r=self.sigma_r, sigma_m=self.sigma_m,
-                                  n_edge=self.n_edge, n_region=self.n_region)
-
-    @property
-    def observe_params(self) -> ObserveParams:
-        return ObserveParams(edge_ksize=self.edge_ksize)
-
-    def to_toml(self, sequence: Path) -> str:
-        lines = ["# The run that produced this folder: `markerless track --config run.toml` repeats it.",
-                 "[run]", f'version = "{__version__}"', f"sequence = {toml_string(str(sequence))}", "", "[config]"]
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if value is None:
-                continue  # TOML has no null: absent means "None"
-            lines.append(f"{f.name} = {toml_value(value)}")
-        return "\n".join(lines) + "\n"
-
-    @classmethod
-    def from_toml(cls, path: str | Path) -> tuple[TrackConfig, Path | None]:
-        """Read ``run.toml``: (config, the sequence it names, if any).
-
-        Raises
-        ------
-        InputError
-            The file cannot be read, is not UTF-8 or not TOML, ``[run]`` or
-            ``[config]`` is not a table, or a setting is unknown, of the wrong
-            type or out of range; the message names the file and the field
-            (``config.coarse``).
-        """
-        path = Path(path)
-        try:
-            doc = tomllib.loads(path.read_bytes().decode("utf-8"))
-        except OSError as exc:
-            raise InputError(f"cannot read run configuration: {exc.strerror or exc}", path=path) from None
-        except UnicodeDecodeError as exc:
-            raise InputError(f"not UTF-8 text: {exc}", path=path) from None
-        except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
-            raise InputError(f"not valid TOML: {exc}", path=path) from None
-        for table in ("run", "config"):
-            value = doc.get(table, {})
-            if isinstance(value, list) and all(isinstance(v, dict) for v in value):
-                raise InputError(f"expected a [{table}] table, got an array of tables: write [{table}], "
-                                 f"not [[{table}]]", path=path, field=table)
-            if not isinstance(value, dict):
-                raise InputError(f"expected a [{table}] table, got {show_value(value)}", path=path, field=table)
-        raw = dict(doc.get("config", {}))
-        unknown = set(raw) - set(_SETTING_TYPES)
-        if unknown:
-            raise InputError(f"unknown settings {sorted(unknown)}", path=path, field="config")
-        try:
-            config = cls(**{**_BEFORE_THEY_EXISTED, **raw})
-        except InputError as exc:
-            message = str(exc).removeprefix(f"field {exc.field!r}: ")
-            raise InputError(message, path=path, field=f"config.{exc.field}" if exc.field else "config") from None
-        seq = doc.get("run", {}).get("sequence")
-        if seq is not None and (not isinstance(seq, str) or not seq):
-            raise InputError(f"expected the sequence folder as a string, got {show_value(seq)}", path=path,
-                             field="run.sequence")
-        return config, None if seq is None else Path(seq)
-
-
-_BEFORE_THEY_EXISTED: dict[str, object] = {"feedback": False, "fine_rounds": 1, "explore": 0.0, "explore_first": False,
-                                           "edge_ksize": 5, "limb_search": 0.0}
-"""Settings added after run.toml's first version, each with the value that behaves as the
-filter did before it existed. ``to_toml`` writes every setting, so a run.toml without one
-of these was written before it existed, and is replayed as it ran, not with today's default."""
-
-_SETTING_TYPES: dict[str, str] = {f.name: str(f.type) for f in fields(TrackConfig)}
-"""Each setting's annotation as written (``"int"``, ``"float"``, ``"int | None"``, ...)."""
-
-
-def _checked_setting(name: str, kind: str, value):
-    """``value`` of setting ``name`` checked against its annotation ``kind``, normalised.
-
-    ints are integers (not bools), floats accept integers and must be finite,
-    ``views`` is a list or tuple of strings (returned as a tuple), ``stop`` is
-    an integer or None.
-    """
-    if kind == "int | None" and value is None:
-        return None
-    if kind in ("int", "int | None"):
-        if isinstance(value, bool) or not isinstance(value, Integral):
-            raise InputError(f"must be an integer, got {show_value(value)}", field=name)
-        return int(value)
-    if kind == "float":
-        if isinstance(value, bool) or not isinstance(value, Real):
-            raise InputError(f"must be a number, got {show_value(value)}", field=name)
-        try:
-            number = float(value)
-        except OverflowError:
-            number = math.inf
-        if not math.isfinite(number):
-            raise InputError(f"must be a finite number, got {show_value(value)}", field=name)
-        return number
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise InputError(f"must be true or false, got {show_value(value)}", field=name)
-        return value
-    if kind == "str":
-        if not isinstance(value, str):
-            raise InputError(f"must be a string, got {show_value(value)}", field=name)
-        return value
-    if kind == "tuple[str, ...]":
-        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-            what = "camera" if name == "views" else "part"
-            raise InputError(f"must be a list of {what} names, got {show_value(value)}", field=name)
-        return tuple(value)
-    raise TypeError(f"TrackConfig.{name}: no check for the annotation {kind!r}")  # a new field: add its check
+from markerless.likelihood import FrameScore, make_likelihood
+from markerless.observe import iter_observations, prefetch
 
 
 @dataclass
@@ -458,8 +226,7 @@ def track_sequence(
     model, state0, residuals = initial_subject(load_preset(config.body), sequence)
     delta = load_delta(model, config.delta_file or None) * config.delta_scale
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
-    flt = make_filter(config if len(views) >= config.search_min_views else replace(config, limb_search=0.0),
-                      model, delta)
+    flt = make_filter(config, model, delta, n_views=len(views))
     recorder = _Recorder(model)
     extra = dict(init_residuals_mm=residuals, delta=delta, views=np.array(views), fps=np.array(float(sequence.fps)),
                  likelihood_backend=np.array(likelihood.backend),
