@@ -47,6 +47,7 @@ def test_the_limb_search_needs_enough_views():
     assert hpf_settings(CHANGED, n_views=3).limb_search == 0.25  # search_min_views = 3
     assert hpf_settings(CHANGED, n_views=2).limb_search == 0.0
     assert hpf_settings(TrackConfig(search_min_views=2), n_views=2).limb_search == 0.4
+    assert hpf_settings(TrackConfig(search_limbs=()), n_views=4).limb_search == 0.0  # `--search-limbs ""`: none
 
 
 def test_the_baselines_settings_come_from_the_config():

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import enum
-import inspect
 import os
 import signal
 import subprocess
@@ -19,7 +17,6 @@ from typer.testing import CliRunner
 from markerless.body import load_preset
 from markerless.cameras import default_rig
 from markerless.cli import app
-from markerless.cli import track as track_command
 from markerless.errors import InputError
 from markerless.evaluate import evaluate_run
 from markerless.io.joints_csv import read_joints_csv
@@ -271,20 +268,3 @@ def test_explore_limbs_must_name_parts_of_the_model(seq, tmp_path):
     with pytest.raises(InputError) as err:
         TrackConfig(explore_limb_share=1.5)
     assert err.value.field == "explore_limb_share"
-
-
-def test_track_command_defaults_are_track_config_defaults():
-    """`markerless track` without options runs TrackConfig() (the settings docs/tuning.md chose)."""
-    config, renamed = TrackConfig(), {"velocity_gain": "A"}
-    checked = []
-    for name, param in inspect.signature(track_command).parameters.items():
-        field = renamed.get(name, name)
-        default = getattr(param.default, "default", None)
-        if not hasattr(config, field) or default is None:
-            continue  # a command-line-only option (--out, --config, ...) or one without a default
-        value = default.value if isinstance(default, enum.Enum) else default
-        if isinstance(getattr(config, field), tuple):  # a comma-separated list on the command line
-            value = tuple(v for v in value.split(",") if v)
-        assert value == getattr(config, field), f"--{name.replace('_', '-')} defaults to {value!r}"
-        checked.append(field)
-    assert {"coarse", "fine", "aggregation", "explore", "feedback", "noise_scale", "fine_rounds"} <= set(checked)

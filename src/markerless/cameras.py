@@ -857,7 +857,7 @@ def format_calibration(rig: Rig, units: str = "mm") -> str:
     """
     exp10 = -UNITS[_units(units, field="units")]
     lines = [
-        "# Camera calibration (markerless, DESIGN.md section 4; aniposelib layout).",
+        "# Camera calibration (markerless; aniposelib layout; docs/conventions.md, calibration.toml).",
         "# x_cam = R @ X_world + t;  rotation = Rodrigues vector of R (world -> camera);",
         "# size = [width, height] px;  distortions = [k1, k2, p1, p2, k3] (OpenCV);",
         "# translation = t in the units of [metadata].",

@@ -14,12 +14,13 @@ code 2, without a traceback; see :func:`user_errors`.
 
 from __future__ import annotations
 
+import functools
+import inspect
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
-from enum import Enum
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn, Optional
 
 import numpy as np
 import typer
@@ -27,7 +28,12 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
+from markerless.config import TrackConfig, parse_assignments
 from markerless.errors import InputError
+from markerless.export import UNIT_MM
+from markerless.io.humaneva import MODES as IMPORT_MODES
+from markerless.schema import ANY, COUNT, NON_NEGATIVE, POSITIVE, Rule, choices, parse_value, settings_of
+from markerless.synth.sequence import MASK_MODES
 
 app = typer.Typer(
     name="markerless",
@@ -118,16 +124,73 @@ def frame_progress() -> Progress:
     )
 
 
+def _metavar(kind: str, rule: Rule) -> str:
+    if rule.choices:
+        return "|".join(rule.choices)
+    return {"int": "INT", "int | None": "INT", "float": "NUMBER", "str": "TEXT", "tuple[str, ...]": "NAMES"}[kind]
+
+
+def option(default: Any, *names: str, help: str, kind: str, rule: Rule = ANY, **kwargs: Any) -> Any:
+    """A command-line option whose text the settings' one checker reads (:func:`markerless.schema.parse_value`).
+
+    A bad value ends the command as for any bad option, with the checker's words
+    ("Invalid value for '--coarse': must be at least 1, got 0"); the rule is
+    named in the help, and the help is shown as written (Rich markup escaped,
+    so that ``markerless[rerun]`` keeps its brackets).
+    """
+    def parse(text: str) -> Any:
+        try:
+            return parse_value(kind, rule, str(text))
+        except InputError as exc:
+            raise typer.BadParameter(exc.message) from None
+
+    bounds = "" if rule.choices else rule.describe()
+    text = None if default is None else (",".join(default) if isinstance(default, tuple) else str(default))
+    return typer.Option(text, *names, help=escape(f"{help.rstrip('.')}; {bounds}." if bounds else help),
+                        metavar=_metavar(kind, rule), parser=parse, **kwargs)
+
+
+def with_settings(command: Callable[..., None]) -> Callable[..., None]:
+    """``command`` with one option per :class:`~markerless.config.TrackConfig` setting that names one.
+
+    The options are generated from the settings' declarations (option name,
+    default, help, allowed values) and come after ``--out``; their values reach
+    ``command`` as one dict, its parameter ``settings``. A setting whose option
+    ``command`` declares itself (``--delta``, a path) is left to it.
+    """
+    signature = inspect.signature(command)
+    own = {name for p in signature.parameters.values() for name in getattr(p.default, "param_decls", ()) or ()}
+    generated = []
+    for s in settings_of(TrackConfig).values():
+        names = s.cli.split("/")
+        if not s.cli or names[0] in own:
+            continue
+        if s.kind == "bool":
+            default = typer.Option(s.default, s.cli, help=escape(s.help))
+        else:
+            default = option(s.default, names[0], help=s.help, kind=s.kind, rule=s.rule)
+        generated.append(inspect.Parameter(s.name, inspect.Parameter.KEYWORD_ONLY, default=default,
+                                           annotation=bool if s.kind == "bool" else Optional[str]))
+    names = {p.name for p in generated}
+    assert not names & set(signature.parameters), names & set(signature.parameters)  # a setting named like an option
+
+    @functools.wraps(command)
+    def wrapper(**kwargs: Any) -> None:
+        command(**{k: v for k, v in kwargs.items() if k not in names}, settings={k: kwargs[k] for k in names})
+
+    own_params = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in signature.parameters.values()
+                  if p.name != "settings"]
+    at = [p.name for p in own_params].index("out") + 1
+    wrapper.__signature__ = signature.replace(parameters=own_params[:at] + generated + own_params[at:])
+    wrapper.__annotations__ = {**{k: v for k, v in command.__annotations__.items() if k != "settings"},
+                               **{p.name: p.annotation for p in generated}}
+    return wrapper
+
+
 def _check_output(out: Path, overwrite: bool) -> None:
     """Refuse to mix new frames into an existing sequence folder unless told to."""
     if not overwrite and any((out / d).exists() for d in ("images", "masks", "background")):
         raise InputError("already holds a sequence; pass --overwrite to replace it", path=out, field="--out")
-
-
-def _positive(value: float, option: str) -> float:
-    if not value > 0:
-        raise InputError(f"must be positive, got {value!r}", field=option)
-    return value
 
 
 # --------------------------------------------------------------------------- commands
@@ -136,12 +199,6 @@ def _positive(value: float, option: str) -> float:
 @app.callback()
 def main() -> None:
     """Model-based markerless 3D human motion capture by particle filtering."""
-
-
-class MaskMode(str, Enum):
-    exact = "exact"
-    noisy = "noisy"
-    none = "none"
 
 
 def _load_motion(motion: Path | None, fps: float, frames: int | None, centre: bool) -> tuple[np.ndarray, float, str]:
@@ -184,11 +241,12 @@ def synth(
     motion: Path | None = typer.Option(
         None, "--motion", help="BVH file of the motion (CMU naming); default: the built-in walking motion.",
         dir_okay=False),
-    cameras: int = typer.Option(4, "--cameras", min=1, help="Number of cameras on the default circle rig."),
-    frames: int | None = typer.Option(None, "--frames", min=1, help="Render only the first N frames."),
-    seed: int = typer.Option(0, "--seed", min=0, help="Random seed (shape, clothes, scene, noise)."),
-    masks: MaskMode = typer.Option(MaskMode.noisy, "--masks", help="Foreground masks to write."),
-    fps: float = typer.Option(60.0, "--fps", help="Frame rate of the sequence (BVH motion is resampled)."),
+    cameras: int = option(4, "--cameras", kind="int", rule=COUNT, help="Number of cameras on the default circle rig."),
+    frames: int | None = option(None, "--frames", kind="int | None", rule=COUNT, help="Render only the first N frames."),
+    seed: int = option(0, "--seed", kind="int", rule=NON_NEGATIVE, help="Random seed (shape, clothes, scene, noise)."),
+    masks: str = option("noisy", "--masks", kind="str", rule=choices(MASK_MODES), help="Foreground masks to write."),
+    fps: float = option(60.0, "--fps", kind="float", rule=POSITIVE,
+                        help="Frame rate of the sequence (BVH motion is resampled)."),
     centre: bool = typer.Option(True, "--center/--no-center",
                                 help="Shift a BVH motion horizontally so its path is centred in the rig."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace the frames of an existing sequence."),
@@ -198,147 +256,104 @@ def synth(
     from markerless.synth.sequence import SynthSettings, synthesize
 
     with user_errors():
-        _positive(fps, "--fps")
         _check_output(out, overwrite)
         joints, fps, name = _load_motion(motion, fps, frames, centre)
         _warn_if_out_of_view(joints)
         rig = default_rig(cameras)
-        settings = SynthSettings(masks=masks.value, seed=seed)
+        settings = SynthSettings(masks=masks, seed=seed)
         with frame_progress() as progress:
             task = progress.add_task(f"synth {name}", total=len(joints))
             synthesize(joints, fps, out, rig, settings, name=name, rng=np.random.default_rng(seed),
                        progress=lambda done, total: progress.update(task, completed=done),
                        overwrite=overwrite)
     console.print(f"wrote [bold]{escape(str(out))}[/]: {len(joints)} frames × {len(rig)} cameras "
-                  f"({', '.join(rig.names)}), {fps:g} fps, masks {masks.value}", highlight=False)
-
-
-class FilterName(str, Enum):
-    hpf = "hpf"
-    condensation = "condensation"
-    apf = "apf"
-
-
-class LikelihoodName(str, Enum):
-    edge_region = "edge-region"
-    silhouette = "silhouette"
-
-
-class Device(str, Enum):
-    cpu = "cpu"
-    cuda = "cuda"
-
-
-class Aggregation(str, Enum):
-    paper = "paper"
-    tree = "tree"
-    greedy = "greedy"
+                  f"({', '.join(rig.names)}), {fps:g} fps, masks {masks}", highlight=False)
 
 
 def _comma_list(text: str | None) -> tuple[str, ...]:
     return () if not text else tuple(v.strip() for v in text.split(",") if v.strip())
 
 
-def _run_track(seq: Path, out: Path, config, label: str, resume: bool = False,
+def _run_track(seq: Path, out: Path, config: TrackConfig, label: str, resume: bool = False,
                collectors=()) -> tuple[int, int | None]:
     """Track with a progress bar showing frames, fps and the current log-likelihood.
 
-    Returns (frames tracked, frames the run was asked for; None if no frame was reached).
+    The bar appears once the run is set up (the sequence opened and checked), so
+    bad input ends the command before any bar is drawn. Returns (frames tracked,
+    frames the run was asked for; None if it never started).
     """
     from markerless.track import track_sequence
 
-    asked: list[int] = []
-
-    with Progress(
+    progress = Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("frames"),
         TextColumn("{task.fields[fps]:>6.1f} fps  log L {task.fields[ll]:>8.3f}"), TimeElapsedColumn(),
         TimeRemainingColumn(), console=err_console,
-    ) as progress:
-        task = progress.add_task(label, total=None, fps=0.0, ll=0.0)
+    )
+    task, asked = None, None
 
-        def report(f: int, n_frames: int, fps: float, ll: float) -> None:
-            asked[:] = [n_frames - config.start]
-            progress.update(task, total=n_frames - config.start, advance=1, fps=fps, ll=ll)
+    def started(first: int, stop: int) -> None:
+        nonlocal task, asked
+        asked = stop - config.start
+        progress.start()
+        task = progress.add_task(label, total=max(asked, 0), completed=first - config.start, fps=0.0, ll=0.0)
 
-        result = track_sequence(seq, out, config, progress=report, resume=resume, collectors=collectors)
-    return len(result.frames), asked[0] if asked else None
+    def report(f: int, n_frames: int, fps: float, ll: float) -> None:
+        progress.update(task, advance=1, fps=fps, ll=ll)
+
+    try:
+        result = track_sequence(seq, out, config, progress=report, resume=resume, collectors=collectors,
+                                started=started)
+    finally:
+        if task is not None:
+            progress.stop()
+    return len(result.frames), asked
+
+
+def _track_config(seq: Path | None, settings: dict[str, Any], assignments: list[str], config: Path | None,
+                  delta: Path | None) -> tuple[Path, TrackConfig]:
+    """The sequence and configuration of ``markerless track``: from ``--config``'s run.toml, or from the options."""
+    if config is not None:
+        cfg, named = TrackConfig.from_toml(config)
+        if seq is None and named is None:
+            raise InputError("names no sequence folder: give SEQ", path=config, field="run.sequence")
+        return (named if seq is None else seq), cfg
+    if seq is None:
+        raise InputError("name the sequence folder SEQ, or repeat a run with --config OUT/run.toml", field="SEQ")
+    own = settings_of(TrackConfig)
+    extra = parse_assignments(assignments, sweep=False, option="--set")
+    for key in extra:
+        if own[key].cli:
+            raise InputError(f"{key} has an option of its own: use {own[key].cli}", field=f"--set {key}")
+    if delta is not None:
+        extra["delta_file"] = str(delta.resolve())
+    return seq, TrackConfig(**settings, **extra)
 
 
 @app.command()
+@with_settings
 def track(
-    seq: Path = typer.Argument(..., help="Sequence folder (DESIGN.md §4).", file_okay=False),
+    seq: Path | None = typer.Argument(
+        None, help="Sequence folder (docs/conventions.md); with --config, default: the one its run.toml names.",
+        file_okay=False),
     out: Path = typer.Option(..., "--out", help="Output folder.", file_okay=False),
-    filter: FilterName = typer.Option(FilterName.hpf, "--filter", help="Tracking filter."),
-    coarse: int = typer.Option(300, "--coarse", min=1, help="Hierarchical filter: coarse particles N."),
-    fine: int = typer.Option(500, "--fine", min=1, help="Hierarchical filter: fine particles M."),
-    particles: int = typer.Option(1000, "--particles", min=1, help="Condensation: particles; APF: particles per layer."),
-    layers: int = typer.Option(5, "--layers", min=1, help="Annealed particle filter: layers L."),
-    views: str | None = typer.Option(None, "--views", help="Cameras to use, e.g. C1,C2 (default: all)."),
-    seed: int = typer.Option(0, "--seed", min=0, help="Random seed; the same seed reproduces the run bit for bit."),
-    likelihood: LikelihoodName = typer.Option(LikelihoodName.silhouette, "--likelihood",
-                                              help="edge-region: the paper's eq. (3); silhouette: eq. (3) + mismatch."),
-    aggregation: Aggregation = typer.Option(Aggregation.greedy, "--aggregation",
-                                            help="Hierarchical filter: paper (eq. 8), tree (parents first) or "
-                                                 "greedy (parents first, kept only if the whole body scores higher)."),
-    explore: float = typer.Option(0.4, "--explore", min=0.0, max=1.0,
-                                  help="Hierarchical filter: fraction of fine particles with one rotation redrawn "
-                                       "within its limits (paper: 0)."),
-    explore_first: bool = typer.Option(True, "--explore-first/--explore-every-round",
-                                       help="Hierarchical filter: only the first fine round explores."),
-    explore_limbs: str = typer.Option("", "--explore-limbs",
-                                      help="Hierarchical filter: parts whose whole subtree half the exploring "
-                                           "particles redraw, checked on the silhouettes, e.g. l_uarm,r_uarm "
-                                           "(default: none)."),
-    search_limbs: str = typer.Option("l_uarm,r_uarm,l_thigh,r_thigh", "--search-limbs",
-                                     help="Hierarchical filter: parts whose subtrees the limb search redraws "
-                                          "after the first fine round, with 3 views or more (\"\": none)."),
-    limb_search: float = typer.Option(0.4, "--limb-search", min=0.0, max=1.0,
-                                      help="Hierarchical filter: fraction of the fine particles spent on the "
-                                           "limb search (paper: 0)."),
-    search_margin: float = typer.Option(0.5, "--search-margin", min=0.0,
-                                        help="Hierarchical filter: log-likelihood a limb-search draw must gain "
-                                             "to replace the estimate."),
-    feedback: bool = typer.Option(True, "--feedback/--no-feedback",
-                                  help="Hierarchical filter: the estimate joins the next frame's coarse set "
-                                       "(paper: no)."),
-    noise_scale: float = typer.Option(2.0, "--noise-scale", help="B = scale · diag(δ) in eq. (2); 1 is the paper's."),
-    fine_scale: float = typer.Option(1.5, "--fine-scale", help="D = scale · diag(δ) in eq. (5) (paper: 1)."),
-    fine_rounds: int = typer.Option(3, "--fine-rounds", min=1,
-                                    help="Hierarchical filter: split M over this many rounds, each around the last "
-                                         "round's estimate with D shrunk by --fine-shrink (paper: 1)."),
-    fine_shrink: float = typer.Option(0.6, "--fine-shrink", help="Hierarchical filter: D's factor per fine round."),
-    velocity_gain: float = typer.Option(0.0, "--velocity-gain", help="A in eq. (2) (paper: 0.2)."),
-    start: int = typer.Option(0, "--start", min=0, help="First frame."),
-    stop: int | None = typer.Option(None, "--stop", min=1, help="Stop before this frame."),
+    settings: dict[str, Any] | None = None,
+    set_: list[str] = typer.Option(
+        [], "--set", metavar="KEY=VALUE",
+        help="A setting without an option of its own, e.g. --set edge_ksize=5; one of "
+             + ", ".join(name for name, s in settings_of(TrackConfig).items() if not s.cli) + "."),
     config: Path | None = typer.Option(None, "--config", dir_okay=False,
-                                       help="Repeat a run: the run.toml of an earlier output (other options are ignored)."),
+                                       help="Repeat a run: the run.toml of an earlier output (other options are "
+                                            "ignored; SEQ defaults to the sequence it names)."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run in OUT from its last checkpoint."),
-    checkpoint_every: int = typer.Option(25, "--checkpoint-every", min=1, help="Frames between checkpoints."),
     delta: Path | None = typer.Option(None, "--delta", dir_okay=False,
                                       help="δ learned from your own motion (`markerless learn-delta`); default: shipped."),
     rerun: Path | None = typer.Option(None, "--rerun", dir_okay=False,
-                                      help="Also log the run to this Rerun recording (.rrd; needs markerless[rerun])."),
-    device: Device = typer.Option(Device.cpu, "--device",
-                                  help="Where the likelihood runs; cuda needs an NVIDIA GPU and markerless[cuda] "
-                                       "(without a GPU it warns and runs on the CPU)."),
+                                      help=escape("Also log the run to this Rerun recording (.rrd; needs "
+                                                  "markerless[rerun]).")),
 ) -> None:
     """Track a person through a sequence; writes joints3d.csv, angles.csv, track.npz, motion.bvh, run.toml."""
-    from markerless.track import TrackConfig
-
     with user_errors(), sequence_warnings() as notes:
-        if config is not None:
-            cfg, _ = TrackConfig.from_toml(config)
-        else:
-            cfg = TrackConfig(filter=filter.value, coarse=coarse, fine=fine, particles=particles, layers=layers,
-                              views=_comma_list(views), seed=seed, likelihood=likelihood.value,
-                              aggregation=aggregation.value, explore=explore, explore_first=explore_first, feedback=feedback,
-                              explore_limbs=_comma_list(explore_limbs), search_limbs=_comma_list(search_limbs),
-                              limb_search=limb_search if search_limbs else 0.0, search_margin=search_margin,
-                              start=start, stop=stop,
-                              checkpoint_every=checkpoint_every, noise_scale=noise_scale, fine_scale=fine_scale,
-                              fine_rounds=fine_rounds, fine_shrink=fine_shrink,
-                              A=velocity_gain, delta_file="" if delta is None else str(delta.resolve()),
-                              device=device.value)
+        seq, cfg = _track_config(seq, settings or {}, set_, config, delta)
         with ExitStack() as stack:
             collectors = []
             if rerun is not None:
@@ -386,21 +401,16 @@ def evaluate(
     console.print(f"wrote [bold]{escape(str(out / 'metrics.json'))}[/]", highlight=False)
 
 
-class LengthUnit(str, Enum):
-    mm = "mm"
-    cm = "cm"
-    m = "m"
-
-
 @app.command()
 def export(
     out: Path = typer.Argument(..., help="Output folder of `markerless track`.", file_okay=False),
     bvh: Path | None = typer.Option(None, "--bvh", dir_okay=False, help="BVH file to write (Blender, MotionBuilder)."),
     trc: Path | None = typer.Option(None, "--trc", dir_okay=False, help="TRC marker file to write (OpenSim)."),
     c3d: Path | None = typer.Option(None, "--c3d", dir_okay=False, help="C3D file to write (biomechanics tools)."),
-    units: LengthUnit = typer.Option(LengthUnit.cm, "--units", help="BVH length unit."),
+    units: str = option("cm", "--units", kind="str", rule=choices(UNIT_MM), help="BVH length unit."),
     y_up: bool = typer.Option(False, "--y-up", help="BVH with +y up (Blender's importer default)."),
-    fps: float | None = typer.Option(None, "--fps", help="Frame rate (default: the tracked sequence's)."),
+    fps: float | None = option(None, "--fps", kind="float", rule=POSITIVE,
+                               help="Frame rate (default: the tracked sequence's)."),
 ) -> None:
     """Export a run's motion as BVH (skeleton + rotations), TRC and C3D (the 15 joints)."""
     from markerless.export import export_run
@@ -408,7 +418,7 @@ def export(
     with user_errors():
         if bvh is None and trc is None and c3d is None:
             raise InputError("name at least one file: --bvh, --trc or --c3d", field="--bvh")
-        result = export_run(out, bvh=bvh, trc=trc, c3d=c3d, units=units.value, y_up=y_up, fps=fps)
+        result = export_run(out, bvh=bvh, trc=trc, c3d=c3d, units=units, y_up=y_up, fps=fps)
     for fmt, path in result.written.items():
         console.print(f"wrote {fmt.upper()} [bold]{escape(str(path))}[/]: {result.n_frames} frames at {result.fps:g} fps",
                       highlight=False)
@@ -461,9 +471,9 @@ def demo(
                              file_okay=False),
     motion: Path | None = typer.Option(None, "--motion", dir_okay=False,
                                        help="A BVH clip (e.g. CMU 131_01.bvh); default: the built-in walk."),
-    frames: int = typer.Option(150, "--frames", min=2, help="Frames to render and track (60 fps)."),
-    cameras: int = typer.Option(4, "--cameras", min=1, help="Cameras of the default rig."),
-    seed: int = typer.Option(0, "--seed", min=0, help="Random seed of the rendering and of the tracker."),
+    frames: int = option(150, "--frames", kind="int", rule=Rule(min=2), help="Frames to render and track (60 fps)."),
+    cameras: int = option(4, "--cameras", kind="int", rule=COUNT, help="Cameras of the default rig."),
+    seed: int = option(0, "--seed", kind="int", rule=NON_NEGATIVE, help="Random seed of the rendering and of the tracker."),
 ) -> None:
     """The whole job in one command: render a sequence, track it (hierarchical filter), evaluate, export, report."""
     import time
@@ -525,7 +535,8 @@ def batch(
     set_: list[str] = typer.Option([], "--set", help="A setting for every job, e.g. --set coarse=300."),
     sweep: list[str] = typer.Option([], "--sweep", help="A sweep, e.g. --sweep seed=0,1,2 (Cartesian product)."),
     scheduler: str | None = typer.Option(None, "--scheduler", help="An existing Dask scheduler, tcp:// or tls://."),
-    workers: int | None = typer.Option(None, "--workers", min=1, help="Local workers (default: one per core)."),
+    workers: int | None = option(None, "--workers", kind="int | None", rule=COUNT,
+                                 help="Local workers (default: one per core)."),
     dashboard: bool = typer.Option(False, "--dashboard", help="Serve the Dask dashboard on 127.0.0.1."),
     tls_ca_file: Path | None = typer.Option(None, "--tls-ca-file", dir_okay=False, help="TLS: CA certificate."),
     tls_cert: Path | None = typer.Option(None, "--tls-cert", dir_okay=False, help="TLS: client certificate."),
@@ -542,12 +553,6 @@ def batch(
         raise typer.Exit(code=1)
 
 
-class ImportMode(str, Enum):
-    copy = "copy"
-    link = "link"
-    extract = "extract"
-
-
 @app.command("import-humaneva")
 def import_humaneva_command(
     src: Path = typer.Argument(..., help="A HumanEva-style folder (videos or image folders, .cal files, masks).",
@@ -555,9 +560,10 @@ def import_humaneva_command(
     out: Path = typer.Option(..., "--out", help="The sequence folder to write.", file_okay=False),
     trial: str | None = typer.Option(None, "--trial", help="Trial name, e.g. Walking_1 (default: the only one)."),
     cameras: str | None = typer.Option(None, "--cameras", help="Cameras to import, e.g. C1,C2 (default: all)."),
-    fps: float = typer.Option(60.0, "--fps", help="Frame rate of the recording."),
-    frames: int | None = typer.Option(None, "--frames", min=1, help="Import only the first N frames."),
-    mode: ImportMode = typer.Option(ImportMode.copy, "--mode", help="copy or link videos, or extract frames."),
+    fps: float = option(60.0, "--fps", kind="float", rule=POSITIVE, help="Frame rate of the recording."),
+    frames: int | None = option(None, "--frames", kind="int | None", rule=COUNT, help="Import only the first N frames."),
+    mode: str = option("copy", "--mode", kind="str", rule=choices(IMPORT_MODES),
+                       help="copy or link videos, or extract frames."),
     name: str | None = typer.Option(None, "--name", help="Sequence name (default: the trial's)."),
     init_joints: Path | None = typer.Option(None, "--init-joints", dir_okay=False, help="init_joints.csv to include."),
     groundtruth: Path | None = typer.Option(None, "--groundtruth", dir_okay=False, help="groundtruth.csv to include."),
@@ -568,7 +574,7 @@ def import_humaneva_command(
 
     with user_errors():
         import_humaneva(src, out, trial=trial, cameras=_comma_list(cameras) or None, fps=fps, frames=frames,
-                        mode=mode.value, name=name, init_joints=init_joints, groundtruth=groundtruth,
+                        mode=mode, name=name, init_joints=init_joints, groundtruth=groundtruth,
                         overwrite=overwrite)
     console.print(f"wrote [bold]{escape(str(out))}[/]", highlight=False)
 
@@ -577,7 +583,8 @@ def import_humaneva_command(
 def learn_delta_command(
     motions: list[Path] = typer.Argument(..., help="BVH clips of the kind of motion you will track.", dir_okay=False),
     out: Path = typer.Option(..., "--out", help="δ file to write (TOML), for `markerless track --delta`.", dir_okay=False),
-    fps: float = typer.Option(60.0, "--fps", help="The frame rate you will track at (the clips are resampled)."),
+    fps: float = option(60.0, "--fps", kind="float", rule=POSITIVE,
+                        help="The frame rate you will track at (the clips are resampled)."),
 ) -> None:
     """Learn the quantisation steps δ (paper §2.1.1) from motion: the spread of frame-to-frame changes."""
     from markerless.body import load_preset
@@ -585,7 +592,6 @@ def learn_delta_command(
     from markerless.mocap import load_motion_joints
 
     with user_errors():
-        _positive(fps, "--fps")
         model = load_preset("default")
         clips = []
         for path in motions:

@@ -13,7 +13,7 @@ its name, type, default, allowed values, help text and command-line option
   :func:`filter_settings` (the three filters'), :meth:`TrackConfig.likelihood_settings`
   and :meth:`TrackConfig.observe_params`. A rule that joins settings of the
   run and of a stage lives in its conversion: the limb search runs only with
-  ``search_min_views`` views or more (:func:`hpf_settings`).
+  ``search_min_views`` views or more, and only with limbs to search (:func:`hpf_settings`).
 
 Adding a setting is one field of :class:`TrackConfig` (with ``before=`` the
 value that reproduces how runs went before it existed, if that differs from
@@ -315,16 +315,18 @@ def parse_assignments(items, *, sweep: bool, option: str) -> dict:
 def hpf_settings(config: TrackConfig, n_views: int) -> HPFSettings:
     """The hierarchical filter's settings of a run with ``n_views`` cameras.
 
-    The limb search runs only with at least ``search_min_views`` views: with
-    fewer, a wrong limb lies inside every silhouette too often (docs/tuning.md).
+    The limb search runs only with at least ``search_min_views`` views (with
+    fewer, a wrong limb lies inside every silhouette too often: docs/tuning.md)
+    and only on limbs named in ``search_limbs`` (none named: no search).
     """
+    search = bool(config.search_limbs) and n_views >= config.search_min_views
     return HPFSettings(
         n_coarse=config.coarse, n_fine=config.fine, A=config.A, noise_scale=config.noise_scale,
         grid_scale=config.grid_scale, fine_scale=config.fine_scale, aggregation=config.aggregation,
         fine_rounds=config.fine_rounds, fine_shrink=config.fine_shrink, feedback=config.feedback,
         explore=config.explore, explore_first=config.explore_first, explore_limbs=config.explore_limbs,
         explore_limb_share=config.explore_limb_share, search_limbs=config.search_limbs,
-        limb_search=config.limb_search if n_views >= config.search_min_views else 0.0,
+        limb_search=config.limb_search if search else 0.0,
         search_margin=config.search_margin,
     )
 

@@ -32,7 +32,7 @@ from markerless.likelihood import make_likelihood
 from markerless.metrics import SequenceMetrics, silhouette_overlap, summarise
 from markerless.observe import iter_observations
 from markerless.outline import render_silhouettes
-from markerless.track import TrackConfig
+from markerless.config import TrackConfig
 
 
 def load_track(out: Path) -> dict[str, np.ndarray]:

@@ -66,6 +66,7 @@ __all__ = [
     "check_fields",
     "check_value",
     "choices",
+    "parse_value",
     "setting",
     "settings_of",
 ]
@@ -205,6 +206,21 @@ def _check_kind(kind: str, value: Any, name: str | None, names: str) -> Any:
     raise TypeError(f"setting {name!r}: no check for the annotation {kind!r}; a setting is one of {KINDS}")
 
 
+def parse_value(kind: str, rule: Rule, text: str, name: str | None = None) -> Any:
+    """A value of kind ``kind`` read from command-line text and checked (see :meth:`Setting.parse`)."""
+    text = text.strip()
+    if kind == "str" or (kind == "tuple[str, ...]" and not text.startswith("[")):
+        value: Any = text
+    elif kind == "int | None" and not text:
+        value = None
+    else:
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except ValueError:
+            value = text
+    return check_value(kind, rule, value, name)
+
+
 def check_value(kind: str, rule: Rule, value: Any, name: str | None = None) -> Any:
     """``value`` of kind ``kind`` (one of :data:`KINDS`) checked against ``rule``, normalised.
 
@@ -258,19 +274,7 @@ class Setting:
         a TOML list; a string as it stands; for an ``int | None`` setting, an
         empty text is None.
         """
-        text = text.strip()
-        if self.kind == "str":
-            value: Any = text
-        elif self.kind == "tuple[str, ...]" and not text.startswith("["):
-            value = text
-        elif self.kind == "int | None" and not text:
-            value = None
-        else:
-            try:
-                value = tomllib.loads(f"v = {text}")["v"]
-            except ValueError:
-                value = text
-        return self.check(value, name)
+        return parse_value(self.kind, self.rule, text, self.name if name is None else name)
 
     def text(self, value: Any) -> str | None:
         """The command-line text of a value (None for None): what :meth:`parse` reads back."""

@@ -204,6 +204,7 @@ def track_sequence(
     progress: Callable[[int, int, float, float], None] | None = None,
     resume: bool = False,
     collectors: SequenceOf[Callable[..., None]] = (),
+    started: Callable[[int, int], None] | None = None,
 ) -> TrackResult:
     """Track a sequence folder and write the outputs of DESIGN.md §5 into ``out``.
 
@@ -213,7 +214,10 @@ def track_sequence(
     included): viewers and loggers watch the run without touching it. With
     ``resume``, a run interrupted in ``out`` continues from its last checkpoint
     (or from the start if it had none) and ends with the same outputs as an
-    uninterrupted run (all but the wall times in ``seconds``).
+    uninterrupted run (all but the wall times in ``seconds``). ``started(first, stop)``
+    is called once the sequence is open and checked and the run is set up, before
+    frame ``first`` is tracked (``stop``: the frame it ends before): a progress bar
+    shown from there on never stands empty above a message about bad input.
     """
     seq_path, out = Path(seq_path), Path(out)
     sequence = open_sequence(seq_path)
@@ -241,6 +245,8 @@ def track_sequence(
         (out / "run.toml").write_text(config.to_toml(seq_path.resolve()))
     done = saved = len(recorder)
     stop = sequence.n_frames if config.stop is None else min(config.stop, sequence.n_frames)
+    if started is not None:
+        started(config.start + done, stop)
     with JointsCsvWriter(out / "joints3d.csv", keep_rows=done if done else None) as jcsv, \
             CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names], keep_rows=done if done else None) as acsv:
         observations = iter_observations(sequence, config.observe_params, views, config.start + done, stop)
