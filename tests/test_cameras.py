@@ -18,16 +18,18 @@ from markerless.cameras import (
     camera_depth,
     camera_to_pixels,
     default_rig,
-    format_calibration,
-    load_calibration,
-    load_easymocap,
     look_at,
-    parse_calibration,
     project_points,
-    save_calibration,
     world_to_camera,
 )
 from markerless.errors import InputError
+from markerless.io.calibration import (
+    format_calibration,
+    load_calibration,
+    load_easymocap,
+    parse_calibration,
+    save_calibration,
+)
 
 
 def random_camera(rng: np.random.Generator, name: str, distorted: bool = True) -> Camera:

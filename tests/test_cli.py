@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from markerless.cameras import default_rig
 from markerless.cli import app
 from markerless.config import TrackConfig
-from markerless.cameras import format_calibration
+from markerless.io.calibration import format_calibration
 from markerless.mocap import motion_joints
 from markerless.schema import settings_of
 from markerless.synth.gait import gait_motion

@@ -19,9 +19,7 @@ from markerless.dynamics import quantise
 from markerless.errors import InputError
 from markerless.filters import (
     FILTERS,
-    AnnealedParticleFilter,
     APFSettings,
-    Condensation,
     CondensationSettings,
     HierarchicalParticleFilter,
     HPFSettings,

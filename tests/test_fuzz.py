@@ -33,9 +33,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from markerless.body.model import load_preset, parse_preset
-from markerless.cameras import default_rig, format_calibration, load_calibration, parse_calibration
+from markerless.cameras import default_rig
 from markerless.errors import MarkerlessError
 from markerless.io.bvh import parse_bvh, read_bvh
+from markerless.io.calibration import format_calibration, load_calibration, parse_calibration
 from markerless.io.humaneva import format_cal, parse_cal, read_cal
 from markerless.io.joints_csv import read_joints_csv, write_joints_csv
 

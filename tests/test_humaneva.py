@@ -10,8 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
-from markerless.cameras import Camera, load_calibration
+from markerless.cameras import Camera
 from markerless.errors import InputError
+from markerless.io.calibration import load_calibration
 from markerless.io.humaneva import (
     CAL_FIELDS,
     find_camera_sources,

@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from markerless.cameras import load_calibration
 from markerless.errors import InputError
+from markerless.io.calibration import load_calibration
 from markerless.io.joints_csv import read_joints_csv
 from markerless.io.sequence import (
     Sequence,

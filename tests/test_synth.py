@@ -11,9 +11,10 @@ import pytest
 from typer.testing import CliRunner
 
 from markerless.body import load_preset, part_poses, segment_endpoints
-from markerless.cameras import Camera, Rig, default_rig, load_calibration
+from markerless.cameras import Camera, Rig, default_rig
 from markerless.cli import app
 from markerless.errors import InputError
+from markerless.io.calibration import load_calibration
 from markerless.io.joints_csv import read_joints_csv
 from markerless.io.sequence import open_sequence
 from markerless.mocap import load_motion_joints, mocap_dir, motion_joints

@@ -1,4 +1,4 @@
-"""Pinhole cameras with lens distortion, camera rigs and calibration files.
+"""Pinhole cameras with lens distortion, and camera rigs.
 
 A tracker scores a body pose by projecting points of the body model into
 every view, so this module answers one question fast: *where does world point
@@ -55,25 +55,9 @@ field-of-view test.
 
 Calibration files
 -----------------
-``calibration.toml`` (DESIGN.md §4) uses the layout that aniposelib writes:
-one table per camera, ``[cam_0]``, ``[cam_1]``, ... in that order, with keys
-``name``, ``size`` (width, height), ``matrix`` (K), ``distortions``,
-``rotation`` (Rodrigues vector) and ``translation``, plus a ``[metadata]``
-table whose ``units`` is ``"mm"`` (the default when absent) or ``"m"``; only
-the translation carries units.  Keys this module does not know (aniposelib's
-``fisheye = false``, ``[metadata] adjusted``/``error``, ...) are ignored; a
-camera with ``fisheye = true`` is refused, because its distortion model is a
-different one.  :func:`load_calibration` returns a :class:`Rig` in mm,
-:func:`save_calibration` writes one; numbers are written with full precision
-and metres are converted by moving the decimal point, so a save/load round
-trip gives back bit-identical arrays in either unit.  Every problem with a
-file is an :class:`~markerless.errors.InputError` that names the file, the
-camera and the field.
-
-EasyMocap keeps its calibration in two OpenCV FileStorage YAML files,
-``intri.yml`` (``names``, ``K_<name>``, ``dist_<name>``, optionally
-``H_<name>``/``W_<name>``) and ``extri.yml`` (``R_<name>`` Rodrigues,
-``Rot_<name>`` 3×3, ``T_<name>`` in metres); :func:`load_easymocap` reads them.
+Reading and writing them (``calibration.toml``, EasyMocap's YAML) is
+:mod:`markerless.io.calibration`; the checks of a camera's values that both
+use are here (:func:`check_numbers`, :func:`check_image_size`, ...).
 
 Synthetic rigs
 --------------
@@ -103,20 +87,17 @@ from __future__ import annotations
 
 import math
 import sys
-import tomllib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from decimal import Decimal, Overflow as DecimalOverflow, localcontext
 from functools import cached_property
 from numbers import Integral, Real
-from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
 from markerless.errors import InputError
-from markerless.io.toml_text import toml_list, toml_string
 
 __all__ = [
     "Camera",
@@ -127,12 +108,15 @@ __all__ = [
     "project_points",
     "look_at",
     "default_rig",
-    "load_calibration",
-    "save_calibration",
-    "parse_calibration",
-    "format_calibration",
-    "load_easymocap",
     "UNITS",
+    "check_camera_name",
+    "check_image_size",
+    "check_intrinsics",
+    "check_numbers",
+    "check_units",
+    "rotation_matrix",
+    "rotation_vector",
+    "show_numbers",
 ]
 
 UNITS: dict[str, int] = {"mm": 0, "m": 3}
@@ -303,13 +287,13 @@ def project_points(
     return camera_to_pixels(world_to_camera(X, R, t), K, dist)
 
 
-def _rodrigues(rvec: np.ndarray) -> np.ndarray:
+def rotation_matrix(rvec: np.ndarray) -> np.ndarray:
     """(3,) Rodrigues vector -> (3, 3) rotation matrix (OpenCV's own routine)."""
     R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
     return R
 
 
-def _rvec(R: np.ndarray) -> np.ndarray:
+def rotation_vector(R: np.ndarray) -> np.ndarray:
     """(3, 3) rotation matrix -> (3,) Rodrigues vector."""
     rvec, _ = cv2.Rodrigues(np.asarray(R, dtype=np.float64))
     return rvec.reshape(3)
@@ -320,7 +304,7 @@ def _rvec(R: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------
 
 
-def _show(value: Any, limit: int = 120) -> str:
+def show_numbers(value: Any, limit: int = 120) -> str:
     """Short, TOML-like text of a value for error messages (no ``Decimal('...')``)."""
     def text(v: Any) -> str:
         if isinstance(v, np.ndarray):
@@ -363,7 +347,7 @@ def _to_float(x: Any, exp10: int) -> float:
     return float(x) * 10.0**exp10
 
 
-def _numbers(value: Any, shape: tuple[int, ...], *, exp10: int = 0, **where: Any) -> np.ndarray:
+def check_numbers(value: Any, shape: tuple[int, ...], *, exp10: int = 0, **where: Any) -> np.ndarray:
     """Validate a nested list (or array) of finite numbers of the given shape.
 
     ``where`` holds the ``path``, ``camera`` and ``field`` for the error.
@@ -382,46 +366,46 @@ def _numbers(value: Any, shape: tuple[int, ...], *, exp10: int = 0, **where: Any
     else:
         if isinstance(value, (str, bytes, Mapping)) or not isinstance(
                 value, (Sequence, np.ndarray)):
-            raise InputError(f"expected {wanted} numbers, got {_show(value)}", **where)
+            raise InputError(f"expected {wanted} numbers, got {show_numbers(value)}", **where)
         try:
             obj = np.array(value, dtype=object)
         except ValueError:  # nesting too irregular even for an object array
             obj = np.empty(0, dtype=object)
         if obj.shape != shape:
-            raise InputError(f"expected {wanted} numbers, got {_show(value)}", **where)
+            raise InputError(f"expected {wanted} numbers, got {show_numbers(value)}", **where)
         bad = [x for x in obj.flat if not _is_number(x)]
         if bad:
-            raise InputError(f"expected numbers, got {_show(bad[0])} in {_show(value)}", **where)
+            raise InputError(f"expected numbers, got {show_numbers(bad[0])} in {show_numbers(value)}", **where)
         huge = [x for x in obj.flat if isinstance(x, Integral) and abs(int(x)) > sys.float_info.max]
         if huge:
-            raise InputError(f"number too large for a float (|x| > 1.8e308): {_show(huge[0])}", **where)
+            raise InputError(f"number too large for a float (|x| > 1.8e308): {show_numbers(huge[0])}", **where)
         arr = np.array([_to_float(x, exp10) for x in obj.flat], dtype=np.float64).reshape(shape)
     if not np.all(np.isfinite(arr)):
-        raise InputError(f"numbers must be finite, got {_show(arr)}", **where)
+        raise InputError(f"numbers must be finite, got {show_numbers(arr)}", **where)
     arr.setflags(write=False)
     return arr
 
 
-def _image_size(value: Any, **where: Any) -> tuple[int, int]:
+def check_image_size(value: Any, **where: Any) -> tuple[int, int]:
     """Validate (width, height): two positive integers."""
     if (isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (Sequence, np.ndarray))
             or len(value) != 2):
-        raise InputError(f"expected [width, height], got {_show(value)}", **where)
+        raise InputError(f"expected [width, height], got {show_numbers(value)}", **where)
     out = []
     for x in value:
         if not _is_number(x) or not (isinstance(x, Integral) or (math.isfinite(float(x)) and float(x) == int(x))):
-            raise InputError(f"width and height must be integers, got {_show(value)}", **where)
+            raise InputError(f"width and height must be integers, got {show_numbers(value)}", **where)
         if not 0 < int(x) <= MAX_IMAGE_SIDE:
             raise InputError(f"width and height must be positive and at most {MAX_IMAGE_SIDE} pixels, "
-                             f"got {_show(value)}", **where)
+                             f"got {show_numbers(value)}", **where)
         out.append(int(x))
     return out[0], out[1]
 
 
-def _camera_name(value: Any, **where: Any) -> str:
+def check_camera_name(value: Any, **where: Any) -> str:
     """Validate a camera name: it is also a folder name (DESIGN.md §4)."""
     if not isinstance(value, str) or not value.strip():
-        raise InputError(f"camera name must be a non-empty string, got {_show(value)}", **where)
+        raise InputError(f"camera name must be a non-empty string, got {show_numbers(value)}", **where)
     if value in (".", "..") or any(c in value for c in "/\\") or any(
             ord(c) < 32 or ord(c) == 127 for c in value):
         raise InputError(f"camera name {value!r} must be usable as a folder name "
@@ -429,20 +413,20 @@ def _camera_name(value: Any, **where: Any) -> str:
     return value
 
 
-def _intrinsics(K: np.ndarray, **where: Any) -> np.ndarray:
+def check_intrinsics(K: np.ndarray, **where: Any) -> np.ndarray:
     """Check the structure of an already-numeric (3, 3) K."""
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise InputError(f"focal lengths fx = K[0][0] and fy = K[1][1] must be positive, "
-                         f"got {_show(K[0, 0])} and {_show(K[1, 1])}", **where)
+                         f"got {show_numbers(K[0, 0])} and {show_numbers(K[1, 1])}", **where)
     if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
         raise InputError("camera matrix must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]], "
-                         f"got {_show(K)}", **where)
+                         f"got {show_numbers(K)}", **where)
     return K
 
 
-def _units(units: Any, **where: Any) -> str:
+def check_units(units: Any, **where: Any) -> str:
     if not isinstance(units, str) or units not in UNITS:
-        raise InputError(f"units must be one of {sorted(UNITS)}, got {_show(units)}", **where)
+        raise InputError(f"units must be one of {sorted(UNITS)}, got {show_numbers(units)}", **where)
     return units
 
 
@@ -482,29 +466,29 @@ class Camera:
     tvec: np.ndarray = field(repr=False)
 
     def __post_init__(self) -> None:
-        name = _camera_name(self.name, field="name")
+        name = check_camera_name(self.name, field="name")
         w = {"camera": name}
-        object.__setattr__(self, "size", _image_size(self.size, field="size", **w))
-        K = _intrinsics(_numbers(self.K, (3, 3), field="K", **w), field="K", **w)
+        object.__setattr__(self, "size", check_image_size(self.size, field="size", **w))
+        K = check_intrinsics(check_numbers(self.K, (3, 3), field="K", **w), field="K", **w)
         object.__setattr__(self, "K", K)
-        object.__setattr__(self, "dist", _numbers(self.dist, (5,), field="dist", **w))
-        object.__setattr__(self, "rvec", _numbers(self.rvec, (3,), field="rvec", **w))
-        object.__setattr__(self, "tvec", _numbers(self.tvec, (3,), field="tvec", **w))
+        object.__setattr__(self, "dist", check_numbers(self.dist, (5,), field="dist", **w))
+        object.__setattr__(self, "rvec", check_numbers(self.rvec, (3,), field="rvec", **w))
+        object.__setattr__(self, "tvec", check_numbers(self.tvec, (3,), field="tvec", **w))
 
     @classmethod
     def from_rotation(cls, name: str, size: tuple[int, int], K: np.ndarray, dist: np.ndarray,
                       R: np.ndarray, tvec: np.ndarray) -> Camera:
         """Build a camera from a (3, 3) rotation matrix R instead of its Rodrigues vector."""
-        R = _numbers(R, (3, 3), camera=name, field="R")
+        R = check_numbers(R, (3, 3), camera=name, field="R")
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) <= 0:
             raise InputError("R must be a rotation matrix (orthonormal, det +1)",
                              camera=name, field="R")
-        return cls(name, size, K, dist, _rvec(R), tvec)
+        return cls(name, size, K, dist, rotation_vector(R), tvec)
 
     @cached_property
     def R(self) -> np.ndarray:
         """(3, 3) world-to-camera rotation, from ``rvec``."""
-        R = _rodrigues(self.rvec)
+        R = rotation_matrix(self.rvec)
         R.setflags(write=False)
         return R
 
@@ -720,7 +704,7 @@ def default_rig(
                          field="fov_deg")
     if not radius > 0:
         raise InputError(f"radius must be positive, got {radius!r}", field="radius")
-    width, height_px = _image_size(size, field="size")
+    width, height_px = check_image_size(size, field="size")
     target = np.asarray(target, dtype=np.float64).reshape(3)
     f = 0.5 * width / math.tan(math.radians(fov_deg) / 2.0)
     K = np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height_px - 1) / 2.0], [0.0, 0.0, 1.0]])
@@ -732,325 +716,3 @@ def default_rig(
         R, t = look_at(eye, target)
         cameras.append(Camera.from_rotation(f"C{i + 1}", (width, height_px), K, np.zeros(5), R, t))
     return Rig(tuple(cameras))
-
-
-# --------------------------------------------------------------------------
-# calibration.toml (DESIGN.md §4)
-# --------------------------------------------------------------------------
-
-
-def _camera_tables(doc: Mapping[str, Any], path: Path | None) -> list[tuple[str, Mapping]]:
-    tables = []
-    for key, value in doc.items():
-        if not key.startswith("cam_"):
-            continue
-        if not key[4:].isdigit():
-            raise InputError("camera tables must be named cam_0, cam_1, ...",
-                             path=path, camera=key)
-        if not isinstance(value, Mapping):
-            raise InputError("expected a table", path=path, camera=key)
-        tables.append((int(key[4:]), key, value))
-    tables.sort()
-    return [(key, value) for _, key, value in tables]
-
-
-def parse_calibration(doc: Mapping[str, Any], path: str | Path | None = None) -> Rig:
-    """Build a rig from a parsed calibration.toml document.
-
-    Parameters
-    ----------
-    doc : mapping
-        The document as ``tomllib`` returns it (floats may be ``Decimal``,
-        which makes metre-to-millimetre conversion exact).
-    path : path, optional
-        The file it came from, for error messages.
-
-    Returns
-    -------
-    Rig
-        Cameras in the order of their ``cam_<i>`` index, translations in mm.
-    """
-    meta = doc.get("metadata", {})
-    if not isinstance(meta, Mapping):
-        raise InputError("expected a table", path=path, field="metadata")
-    units = _units(meta.get("units", "mm"), path=path, field="metadata.units")
-    exp10 = UNITS[units]
-    tables = _camera_tables(doc, path)
-    if not tables:
-        raise InputError("no camera tables ([cam_0], [cam_1], ...)", path=path, field="cam_0")
-    cameras = []
-    seen: dict[str, str] = {}
-    for key, table in tables:
-        def where(fld: str, camera: str) -> dict[str, Any]:
-            return {"path": path, "camera": camera, "field": f"{key}.{fld}"}
-
-        for fld in ("name", "size", "matrix", "distortions", "rotation", "translation"):
-            if fld not in table:
-                cam = table.get("name") if isinstance(table.get("name"), str) else key
-                raise InputError("missing field", **where(fld, cam))
-        name = _camera_name(table["name"], **where("name", key))
-        if name in seen:
-            raise InputError(f"duplicate camera name (also in [{seen[name]}])",
-                             **where("name", name))
-        seen[name] = key
-        if table.get("fisheye", False) is not False:
-            raise InputError("fisheye cameras are not supported (their distortion model "
-                             "differs); only fisheye = false", **where("fisheye", name))
-        size = _image_size(table["size"], **where("size", name))
-        K = _intrinsics(_numbers(table["matrix"], (3, 3), **where("matrix", name)),
-                        **where("matrix", name))
-        dist = _numbers(table["distortions"], (5,), **where("distortions", name))
-        rvec = _numbers(table["rotation"], (3,), **where("rotation", name))
-        tvec = _numbers(table["translation"], (3,), exp10=exp10, **where("translation", name))
-        cameras.append(Camera(name, size, K, dist, rvec, tvec))
-    return Rig(tuple(cameras))
-
-
-def load_calibration(path: str | Path) -> Rig:
-    """Read a ``calibration.toml`` (DESIGN.md §4; aniposelib layout) into a rig in mm.
-
-    Parameters
-    ----------
-    path : path
-        The TOML file.
-
-    Returns
-    -------
-    Rig
-        One camera per ``[cam_<i>]`` table, in index order.
-
-    Raises
-    ------
-    InputError
-        The file is missing or not valid TOML, or a camera table has a
-        missing or malformed field; the message names file, camera and field.
-    """
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read calibration file: {exc.strerror or exc}", path=path) from exc
-    try:
-        doc = tomllib.loads(data.decode("utf-8"), parse_float=Decimal)
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not UTF-8 text: {exc}", path=path) from exc
-    except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
-        raise InputError(f"not valid TOML: {exc}", path=path) from exc
-    return parse_calibration(doc, path)
-
-
-def format_calibration(rig: Rig, units: str = "mm") -> str:
-    """The calibration.toml text of a rig (aniposelib layout plus ``[metadata] units``).
-
-    Parameters
-    ----------
-    rig : Rig
-        Cameras, translations in mm.
-    units : {"mm", "m"}
-        Units of the written translations.
-
-    Returns
-    -------
-    str
-        TOML text; floats are written with full precision, so
-        :func:`parse_calibration` gives back identical arrays.
-    """
-    exp10 = -UNITS[_units(units, field="units")]
-    lines = [
-        "# Camera calibration (markerless; aniposelib layout; docs/conventions.md, calibration.toml).",
-        "# x_cam = R @ X_world + t;  rotation = Rodrigues vector of R (world -> camera);",
-        "# size = [width, height] px;  distortions = [k1, k2, p1, p2, k3] (OpenCV);",
-        "# translation = t in the units of [metadata].",
-        "",
-    ]
-    for i, cam in enumerate(rig):
-        lines += [
-            f"[cam_{i}]",
-            f"name = {toml_string(cam.name)}",
-            f"size = [{cam.size[0]}, {cam.size[1]}]",
-            "matrix = [" + ", ".join(toml_list(row) for row in cam.K) + "]",
-            f"distortions = {toml_list(cam.dist)}",
-            f"rotation = {toml_list(cam.rvec)}",
-            f"translation = {toml_list(cam.tvec, exp10)}",
-            "",
-        ]
-    lines += ["[metadata]", f"units = {toml_string(units)}", ""]
-    return "\n".join(lines)
-
-
-def save_calibration(rig: Rig, path: str | Path, units: str = "mm") -> None:
-    """Write a rig to ``calibration.toml``; see :func:`format_calibration`.
-
-    Parameters
-    ----------
-    rig : Rig
-        Cameras, translations in mm.
-    path : path
-        File to write (overwritten).
-    units : {"mm", "m"}
-        Units of the written translations.
-    """
-    text = format_calibration(rig, units)
-    Path(path).write_text(text, encoding="utf-8", newline="\n")
-
-
-# --------------------------------------------------------------------------
-# EasyMocap intri.yml / extri.yml
-# --------------------------------------------------------------------------
-
-
-def _fs_open(path: Path) -> cv2.FileStorage:
-    if not path.is_file():
-        raise InputError("file not found", path=path)
-    try:
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    # OpenCV raises cv2.error on a YAML parse error, which its Python binding
-    # reports as a SystemError raised from the constructor.
-    except (cv2.error, SystemError) as exc:
-        raise InputError(f"not a valid OpenCV FileStorage file: {exc}", path=path) from exc
-    if not fs.isOpened():
-        raise InputError("cannot open as an OpenCV FileStorage file", path=path)
-    return fs
-
-
-def _fs_array(fs: cv2.FileStorage, key: str, **where: Any) -> np.ndarray | None:
-    """An ``!!opencv-matrix`` or a plain number sequence, or None if absent."""
-    node = fs.getNode(key)
-    if node.isNone():
-        return None
-    try:
-        if node.isMap():
-            arr = node.mat()
-        elif node.isSeq():
-            items = [node.at(i) for i in range(node.size())]
-            if not all(it.isReal() or it.isInt() for it in items):
-                raise InputError("expected numbers", field=key, **where)
-            arr = np.array([it.real() for it in items])
-        else:
-            arr = None
-    except cv2.error as exc:
-        raise InputError(f"not a valid matrix: {exc}", field=key, **where) from exc
-    if arr is None:
-        raise InputError("expected an !!opencv-matrix", field=key, **where)
-    return np.asarray(arr, dtype=np.float64)
-
-
-def _fs_names(fs: cv2.FileStorage, path: Path) -> list[str]:
-    node = fs.getNode("names")
-    if node.isNone() or not node.isSeq() or node.size() == 0:
-        raise InputError("missing or empty list of camera names", path=path, field="names")
-    names = []
-    for i in range(node.size()):
-        item = node.at(i)
-        if item.isString():
-            names.append(item.string())
-        elif item.isInt():
-            names.append(str(int(item.real())))
-        else:
-            raise InputError(f"item {i} is not a camera name", path=path, field="names")
-    return names
-
-
-def _fs_int(fs: cv2.FileStorage, key: str, **where: Any) -> int | None:
-    node = fs.getNode(key)
-    if node.isNone():
-        return None
-    if not node.isInt():
-        raise InputError("expected an integer", field=key, **where)
-    return int(node.real())
-
-
-def load_easymocap(
-    intri_path: str | Path,
-    extri_path: str | Path,
-    *,
-    size: tuple[int, int] | Mapping[str, tuple[int, int]] | None = None,
-    units: str = "m",
-) -> Rig:
-    """Read an EasyMocap calibration (``intri.yml`` + ``extri.yml``) into a rig in mm.
-
-    Parameters
-    ----------
-    intri_path : path
-        ``intri.yml``: ``names`` (the camera order), ``K_<name>`` (3×3),
-        ``dist_<name>`` (1×5, or 1×4 meaning k3 = 0; ``D_<name>`` also
-        accepted), optionally ``H_<name>`` and ``W_<name>`` (image size).
-    extri_path : path
-        ``extri.yml``: ``R_<name>`` (3×1 Rodrigues) and/or ``Rot_<name>``
-        (3×3), and ``T_<name>`` (3×1).  When both rotations are present they
-        must agree (to 1e-4, EasyMocap writes 6 decimals); ``R_`` is used.
-    size : (width, height), or mapping name -> (width, height), optional
-        Image size.  EasyMocap files hold it only as the optional
-        ``H_``/``W_`` entries, so give it here when they are missing; a
-        given size overrides them.
-    units : {"m", "mm"}
-        Units of ``T_<name>``; EasyMocap uses metres.
-
-    Returns
-    -------
-    Rig
-        Cameras in the order of ``names``.
-    """
-    intri_path, extri_path = Path(intri_path), Path(extri_path)
-    exp10 = UNITS[_units(units, field="units")]
-    intri, extri = _fs_open(intri_path), _fs_open(extri_path)
-    try:
-        cameras = []
-        for name in _fs_names(intri, intri_path):
-            wi = {"path": intri_path, "camera": name}
-            we = {"path": extri_path, "camera": name}
-            _camera_name(name, path=intri_path, field="names")
-            K = _fs_array(intri, f"K_{name}", **wi)
-            if K is None:
-                raise InputError("missing field", field=f"K_{name}", **wi)
-            K = _intrinsics(_numbers(K, (3, 3), field=f"K_{name}", **wi), field=f"K_{name}", **wi)
-            dkey = f"dist_{name}" if not intri.getNode(f"dist_{name}").isNone() else f"D_{name}"
-            dist = _fs_array(intri, dkey, **wi)
-            if dist is None:
-                raise InputError("missing field", field=f"dist_{name}", **wi)
-            if dist.size == 4:
-                dist = np.append(dist.reshape(4), 0.0)
-            dist = _numbers(dist, (5,), field=dkey, **wi)
-            rvec = _fs_array(extri, f"R_{name}", **we)
-            rot = _fs_array(extri, f"Rot_{name}", **we)
-            if rvec is None and rot is None:
-                raise InputError("missing field (neither R_ nor Rot_ is given)",
-                                 field=f"R_{name}", **we)
-            if rot is not None:
-                rot = _numbers(rot, (3, 3), field=f"Rot_{name}", **we)
-                if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-4) or np.linalg.det(rot) <= 0:
-                    raise InputError("not a rotation matrix", field=f"Rot_{name}", **we)
-            if rvec is not None:
-                rvec = _numbers(rvec, (3,), field=f"R_{name}", **we)
-                if rot is not None and not np.allclose(_rodrigues(rvec), rot, atol=1e-4):
-                    raise InputError(f"R_{name} and Rot_{name} are different rotations",
-                                     field=f"R_{name}", **we)
-            else:
-                rvec = _rvec(rot)
-            T = _fs_array(extri, f"T_{name}", **we)
-            if T is None:
-                raise InputError("missing field", field=f"T_{name}", **we)
-            tvec = _numbers(T, (3,), exp10=exp10, field=f"T_{name}", **we)
-            cameras.append(Camera(name, _easymocap_size(intri, name, size, intri_path),
-                                  K, dist, rvec, tvec))
-    finally:
-        intri.release()
-        extri.release()
-    return Rig(tuple(cameras))
-
-
-def _easymocap_size(fs: cv2.FileStorage, name: str,
-                    size: tuple[int, int] | Mapping[str, tuple[int, int]] | None,
-                    path: Path) -> tuple[int, int]:
-    if isinstance(size, Mapping):
-        if name not in size:
-            raise InputError("no image size given for this camera", camera=name, field="size")
-        return _image_size(size[name], camera=name, field="size")
-    if size is not None:
-        return _image_size(size, camera=name, field="size")
-    w = _fs_int(fs, f"W_{name}", path=path, camera=name)
-    h = _fs_int(fs, f"H_{name}", path=path, camera=name)
-    if w is None or h is None:
-        raise InputError("image size unknown: the file has no H_/W_ entries; pass size=",
-                         path=path, camera=name, field=f"W_{name}")
-    return _image_size((w, h), path=path, camera=name, field=f"W_{name}, H_{name}")

@@ -81,8 +81,9 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from markerless.cameras import Camera, Rig, save_calibration
+from markerless.cameras import Camera, Rig
 from markerless.errors import InputError
+from markerless.io.calibration import save_calibration
 from markerless.io.toml_text import toml_float, toml_string
 
 if TYPE_CHECKING:

@@ -55,8 +55,9 @@ from types import TracebackType
 import cv2
 import numpy as np
 
-from markerless.cameras import Rig, load_calibration, save_calibration
+from markerless.cameras import Rig
 from markerless.errors import InputError
+from markerless.io.calibration import load_calibration, save_calibration
 from markerless.io.joints_csv import read_joints_csv, write_joints_csv
 from markerless.io.toml_text import toml_float, toml_string
 
