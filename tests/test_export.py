@@ -20,25 +20,20 @@ import pytest
 from markerless.body import joint_positions, load_preset
 from markerless.body.model import parse_preset
 from markerless.errors import InputError
-from markerless.io.run import load_run
 from markerless.export import (
     EULER_ORDERS,
-    UNIT_MM,
-    WORLD_TO_Y_UP,
-    axes_matrix,
     bvh_joints,
     bvh_names,
     export_run,
-    format_trc,
     joint_sites,
     model_motion,
-    read_c3d,
-    read_trc,
-    write_c3d,
     write_model_bvh,
-    write_trc,
 )
 from markerless.io.bvh import read_bvh
+from markerless.io.c3d import read_c3d, write_c3d
+from markerless.io.run import load_run
+from markerless.io.trc import format_trc, read_trc, write_trc
+from markerless.io.units import UNIT_MM, WORLD_TO_Y_UP, axes_matrix
 from markerless.joints import JOINT_INDEX, JOINT_NAMES
 from markerless.mocap import BVH_TO_WORLD
 

@@ -30,8 +30,8 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from markerless.config import TrackConfig, parse_assignments
 from markerless.errors import InputError
-from markerless.export import UNIT_MM
 from markerless.io.humaneva import MODES as IMPORT_MODES
+from markerless.io.units import UNIT_MM
 from markerless.schema import ANY, COUNT, NON_NEGATIVE, POSITIVE, Rule, choices, parse_value, settings_of
 from markerless.synth.sequence import MASK_MODES
 
