@@ -12,7 +12,7 @@ from scipy import ndimage
 from markerless.cameras import default_rig
 from markerless.io.sequence import SequenceWriter, open_sequence
 from markerless import foreground_kernels
-from markerless import observe as obs_mod
+from markerless.observe import foreground as obs_mod
 from markerless.observe import (
     GAIN_STRIDE,
     ForegroundParams,

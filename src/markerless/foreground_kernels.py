@@ -9,7 +9,7 @@ writing one (H, W) uint8 mask, with every intermediate in registers:
 - :func:`subsample_gain`: the global gain of :func:`markerless.observe.estimate_gain`,
   estimated twice on the subsample (all usable pixels, then those within the
   colour threshold of the first gain's plate);
-- :func:`foreground_u8`: the Horprasert-style test of ``observe._classify``
+- :func:`foreground_u8`: the Horprasert-style test of ``observe.foreground._classify``
   (colour distance, brightness distortion α, chromaticity distortion CD,
   shadow range), with the raw foreground as 0/1.
 
@@ -60,7 +60,7 @@ PLATE_MIN = 16
 PLATE_MAX = 250
 """Plate values used for the gain (well exposed), as in :func:`markerless.observe.estimate_gain`."""
 
-_EPS = np.float32(1e-6)  # observe._EPS next to float32 arrays
+_EPS = np.float32(1e-6)  # observe.foreground._EPS next to float32 arrays
 
 
 @cache
@@ -117,7 +117,7 @@ def _is_foreground(i0, i1, i2, b0, b1, b2, color_threshold, chroma_floor, chroma
 @nb.njit(**_KERNEL)
 def foreground_u8(image, plate, gain, color_threshold, chroma_floor, chroma_ratio,
                   shadow_min, highlight_max):
-    """Raw foreground of ``observe._classify``, one pass over the pixels.
+    """Raw foreground of ``observe.foreground._classify``, one pass over the pixels.
 
     Parameters
     ----------
@@ -171,7 +171,7 @@ def _gain_pass(image, plate, stride, prior, color_threshold, rank, value, counts
     """Per-channel median of I / B on the stride grid, over plate values in 16..250.
 
     With ``color_threshold >= 0`` only pixels within that colour distance of
-    ``prior * plate`` count (those ``observe._classify`` judges neither
+    ``prior * plate`` count (those ``observe.foreground._classify`` judges neither
     foreground nor shadow). A channel without usable pixels has gain 1.
     ``counts`` (3, R) int32 is scratch space.
     """
@@ -216,7 +216,7 @@ def subsample_gain(image: np.ndarray, plate: np.ndarray, stride: int, color_thre
     image, plate : (H, W, 3) uint8
         Denoised frame and plate; every ``stride``-th pixel in each direction is used.
     stride:
-        Subsampling step (``observe.GAIN_STRIDE``).
+        Subsampling step (``observe.foreground.GAIN_STRIDE``).
     color_threshold:
         Colour distance below which a pixel counts as background for the
         second estimate.

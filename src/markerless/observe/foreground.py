@@ -1,12 +1,6 @@
-"""The observation stage: foreground masks, edge (gradient) maps and region maps.
+"""Foreground masks: where the person is in each image.
 
-The likelihood (paper eq. 3) compares a body-model hypothesis with two images
-per view: a *gradient map*, high near the person's outline, scored at points on
-the projected outline of each body part; and a *region map*, the foreground,
-scored at points inside each part. Both come from a foreground mask, so this
-module has two halves.
-
-**Foreground masks.** With an empty-scene plate per camera,
+With an empty-scene plate per camera,
 :func:`foreground_mask` subtracts the background in the spirit of Horprasert,
 Harwood & Davis (1999). Each pixel's colour I is compared with the plate's
 colour B after a global gain compensation g (the per-channel median of I / B
@@ -35,16 +29,6 @@ components only inside the foreground's bounding box. Over a video,
 frame's mask (``ForegroundParams.window_margin``) and searches the whole image
 again whenever the person is not found well inside that window.
 
-**Edge and region maps.** :func:`edge_map` builds the gradient map of paper
-section 2.1.2 from a mask; :func:`region_map` the region map;
-:func:`observe_frame` both for all V views; :func:`iter_observations` streams
-them over a sequence, taking per camera the precomputed masks when the folder
-has them, else background subtraction against the plate, else MOG2::
-
-    seq = open_sequence("SEQ")
-    for f, obs in iter_observations(seq, ObserveParams()):
-        obs.masks, obs.edges, obs.regions          # (V, H, W) each
-
 References
 ----------
 T. Horprasert, D. Harwood, L. S. Davis. "A statistical approach for real-time
@@ -59,45 +43,31 @@ components labeling with decision trees." IEEE Trans. Image Processing 19(6),
 2010; F. Bolelli, S. Allegretti, L. Baraldi, C. Grana. "Spaghetti labeling:
 directed acyclic graphs for block-based connected components labeling." IEEE
 Trans. Image Processing 29, 2019 (``cv2.connectedComponentsWithStats``).
-
-Y. Dong, G. N. DeSouza. "A new hierarchical particle filtering for markerless
-human motion capture." IEEE CIVI 2009, section 2.1.2 (gradient map).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence as SequenceOf
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import cv2
 import numpy as np
 
-from markerless.schema import ODD, ODD_OR_OFF, check_fields, check_value, setting
-
-if TYPE_CHECKING:
-    from markerless.io.sequence import Sequence
+from markerless.schema import ODD_OR_OFF, check_value
 
 __all__ = [
+    "GAIN_STRIDE",
     "ForegroundParams",
     "MaskCleanup",
     "MogForeground",
     "MogParams",
-    "Observation",
-    "ObserveParams",
     "PlateForeground",
     "clean_mask",
-    "edge_map",
-    "edge_normaliser",
     "estimate_gain",
     "fill_holes",
     "foreground_mask",
-    "iter_observations",
     "keep_largest_components",
-    "mask_source",
     "mask_iou",
-    "observe_frame",
-    "region_map",
 ]
 
 _EPS = 1e-6
@@ -657,396 +627,6 @@ class MogForeground:
     def background_image(self) -> np.ndarray:
         """The model's current background estimate, (H, W, 3) uint8."""
         return self._model.getBackgroundImage()
-
-
-# --------------------------------------------------------------------------- edge and region maps
-
-
-_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
-
-
-def _from_channels(images: np.ndarray, n_views: int) -> np.ndarray:
-    """(H, W, V) images as (V, H, W) (cv2 drops a single channel axis)."""
-    h, w = images.shape[:2]
-    return np.moveaxis(images.reshape(h, w, n_views), -1, 0)
-
-
-def edge_normaliser(ksize: int = 5, sigma: float = 0.0) -> float:
-    """Response of the blurred boundary of a half-plane on its boundary pixels.
-
-    The boundary of an axis-aligned straight edge is two pixels wide (one on
-    each side), so after a separable Gaussian with 1-D weights ``k`` centred
-    at ``c`` a boundary pixel receives ``k[c] + k[c+1]``.
-    """
-    k = cv2.getGaussianKernel(ksize, sigma, cv2.CV_64F).ravel()
-    c = ksize // 2
-    return float(k[c] + (k[c + 1] if ksize > 1 else 0.0))
-
-
-def edge_map(
-    mask: np.ndarray, ksize: int = 5, sigma: float = 0.0, normalise: bool = True
-) -> np.ndarray:
-    """The paper's "gradient map": proximity to the silhouette's outline, in [0, 1].
-
-    Reading of Dong & DeSouza, section 2.1.2: the gradient map is computed from
-    the foreground's edges and smoothed with a 5×5 Gaussian, so that its
-    "value represents proximity to the edges", in [0, 1]. Here:
-
-    1. boundary = pixels whose label differs from one of their 4-neighbours
-       (morphological gradient with a 3×3 cross: one pixel on each side of
-       the outline; the cross gives nearly the same response for every edge
-       orientation, 1.0 at 0° and 20°, 0.94 at 45°, where a 3×3 square gives
-       up to 1.31);
-    2. convolve it with a ``ksize × ksize`` Gaussian;
-    3. divide by the response on the boundary of a large half-plane
-       (:func:`edge_normaliser`) and clip to [0, 1].
-
-    So a pixel on a straight edge is exactly 1, the value decays with
-    distance to the outline (1, 0.5, 0.1, 0 for ``ksize = 5``), and it is
-    exactly 0 more than ``ksize // 2`` pixels away from every boundary pixel.
-    Corners and thin parts can exceed 1 before clipping. A mask with no
-    outline (empty, or foreground everywhere; the image border is not an
-    outline) gives zeros.
-
-    Only the mask's bounding box, grown by the reach of both steps, is
-    filtered (:func:`_edge_box`); outside it the map is exactly 0, and inside
-    it the values are those of the whole image: bit for bit with ``sigma = 0``
-    (OpenCV's default weights, dyadic for ksize <= 7), to float32 rounding
-    (< 1e-6) with another sigma, where OpenCV's order of summation depends on
-    the row's length.
-
-    Parameters
-    ----------
-    mask : (H, W) or (V, H, W) bool
-        Foreground of one view, or of V views.
-    ksize:
-        Odd Gaussian kernel size (the paper: 5).
-    sigma:
-        Gaussian standard deviation in pixels; 0 takes OpenCV's default for
-        ``ksize`` (1.1 for 5).
-    normalise:
-        Scale and clip as in step 3; False returns the raw blurred boundary
-        (also in [0, 1], about 0.61 on an edge for ``ksize = 5``).
-
-    Returns
-    -------
-    edges : (H, W) or (V, H, W) float32
-    """
-    check_value("int", ODD, ksize, "ksize")
-    mask = np.asarray(mask, dtype=bool)
-    if mask.ndim not in (2, 3):
-        raise ValueError(f"mask must be (H, W) or (V, H, W), got {mask.shape}")
-    views = np.ascontiguousarray(mask[None] if mask.ndim == 2 else mask)
-    edges = np.zeros(views.shape, dtype=np.float32)
-    _fill_edge_maps(views, edges, ksize, sigma, normalise)
-    return edges[0] if mask.ndim == 2 else edges
-
-
-def _fill_edge_maps(masks: np.ndarray, out: np.ndarray, ksize: int, sigma: float, normalise: bool) -> None:
-    """Write the edge maps of ``masks (V, H, W)`` bool into ``out (V, H, W)`` float32, zeros outside each box."""
-    scale = edge_normaliser(ksize, sigma) if normalise else None
-    for v in range(masks.shape[0]):  # one view at a time, each on its own box
-        box = _edge_box(masks[v], ksize)
-        if box is not None:
-            out[v][box] = _edge_map_box(np.ascontiguousarray(masks[v][box]), ksize, sigma, scale)
-
-
-def _edge_box(mask: np.ndarray, ksize: int) -> tuple[slice, slice] | None:
-    """The part of an (H, W) bool mask where its edge map can be nonzero, plus a margin.
-
-    The boundary reaches 1 pixel beyond the foreground and the Gaussian
-    ``ksize // 2`` further; one more pixel of zeros on each side makes the
-    box's own border (morphology ignores the image border, the blur
-    replicates it) behave as the zeros beyond it. None if the mask is empty.
-    """
-    x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
-    if w == 0 or h == 0:
-        return None
-    r = ksize // 2 + 2
-    height, width = mask.shape
-    return slice(max(y - r, 0), min(y + h + r, height)), slice(max(x - r, 0), min(x + w + r, width))
-
-
-def _edge_map_box(mask: np.ndarray, ksize: int, sigma: float, scale: float | None) -> np.ndarray:
-    """Steps 1-3 of :func:`edge_map` on an (h, w) bool mask: (h, w) float32 (scale None: raw)."""
-    boundary = cv2.morphologyEx(mask.view(np.uint8), cv2.MORPH_GRADIENT, _CROSS).astype(np.float32)
-    blurred = cv2.GaussianBlur(boundary, (ksize, ksize), sigma, borderType=cv2.BORDER_REPLICATE)
-    return blurred if scale is None else np.clip(blurred / scale, 0.0, 1.0)
-
-
-def region_map(mask: np.ndarray, blur_ksize: int = 0) -> np.ndarray:
-    """The foreground as a float map (the paper's region term).
-
-    Parameters
-    ----------
-    mask : (H, W) or (V, H, W) bool
-    blur_ksize:
-        Odd Gaussian kernel size for a light blur (0: off, the default), which
-        softens the cost of a pixel's misalignment at the outline.
-
-    Returns
-    -------
-    regions : (H, W) or (V, H, W) float32
-        1 on the foreground, 0 elsewhere (values in [0, 1] when blurred).
-    """
-    check_value("int", ODD_OR_OFF, blur_ksize, "blur_ksize")
-    mask = np.asarray(mask, dtype=bool)
-    regions = mask.astype(np.float32)
-    if blur_ksize <= 1 or regions.size == 0:
-        return regions
-    views = regions[None] if mask.ndim == 2 else regions
-    blurred = cv2.GaussianBlur(
-        np.ascontiguousarray(np.moveaxis(views, 0, -1)), (blur_ksize, blur_ksize), 0,
-        borderType=cv2.BORDER_REPLICATE,
-    )
-    out = np.ascontiguousarray(_from_channels(blurred, views.shape[0]), dtype=np.float32)
-    return out[0] if mask.ndim == 2 else out
-
-
-# --------------------------------------------------------------------------- observations
-
-
-@dataclass
-class Observation:
-    """What the likelihood sees of one frame, for V views of H×W pixels.
-
-    Attributes
-    ----------
-    masks : (V, H, W) bool
-        Foreground.
-    edges : (V, H, W) float32
-        Gradient maps (:func:`edge_map`), in [0, 1].
-    regions : (V, H, W) float32
-        Region maps (:func:`region_map`).
-    padded : tuple of two (V, H + 2, W + 2) float32, optional
-        ``edges`` and ``regions`` inside a one-pixel border of zeros, as the
-        likelihood kernels read them (a sample outside the image reads 0,
-        without a test). :func:`observe_frame` computes the maps inside these
-        arrays, so ``edges`` and ``regions`` are views of them and no copy is
-        made; otherwise :meth:`padded_maps` makes them on first use. The maps
-        are not to be changed after that.
-    """
-
-    masks: np.ndarray
-    edges: np.ndarray
-    regions: np.ndarray
-    padded: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
-
-    @property
-    def n_views(self) -> int:
-        """V."""
-        return int(self.masks.shape[0])
-
-    @property
-    def image_size(self) -> tuple[int, int]:
-        """``(width, height)``."""
-        return int(self.masks.shape[2]), int(self.masks.shape[1])
-
-    def padded_maps(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(edges, regions)``, each (V, H + 2, W + 2) float32 with a zero border."""
-        if self.padded is None:
-            self.padded = (_zero_border(self.edges), _zero_border(self.regions))
-        return self.padded
-
-
-def _zero_border(maps: np.ndarray) -> np.ndarray:
-    """(V, H, W) -> (V, H + 2, W + 2) float32: the maps inside a one-pixel border of zeros."""
-    out = np.zeros((maps.shape[0], maps.shape[1] + 2, maps.shape[2] + 2), dtype=np.float32)
-    out[:, 1:-1, 1:-1] = maps
-    return out
-
-
-def observe_frame(
-    masks: np.ndarray, edge_ksize: int = 13, edge_sigma: float = 0.0, region_blur: int = 0
-) -> Observation:
-    """Edge and region maps of one frame's masks.
-
-    The maps are computed inside zero-bordered arrays (:attr:`Observation.padded`).
-
-    Parameters
-    ----------
-    masks : (V, H, W) bool
-        Foreground per view.
-    edge_ksize, edge_sigma:
-        Gaussian of :func:`edge_map` (default 13, as :class:`ObserveParams`).
-    region_blur:
-        Blur of :func:`region_map` (0: off).
-
-    Returns
-    -------
-    Observation
-    """
-    masks = np.ascontiguousarray(masks, dtype=bool)
-    if masks.ndim != 3:
-        raise ValueError(f"masks must be (V, H, W), got {masks.shape}")
-    check_value("int", ODD, edge_ksize, "edge_ksize")
-    check_value("int", ODD_OR_OFF, region_blur, "region_blur")
-    V, H, W = masks.shape
-    padded = (np.zeros((V, H + 2, W + 2), np.float32), np.zeros((V, H + 2, W + 2), np.float32))
-    edges, regions = (p[:, 1:-1, 1:-1] for p in padded)
-    _fill_edge_maps(masks, edges, edge_ksize, edge_sigma, normalise=True)
-    regions[...] = region_map(masks, region_blur)
-    return Observation(masks=masks, edges=edges, regions=regions, padded=padded)
-
-
-@dataclass(frozen=True)
-class ObserveParams:
-    """Settings of the observation stage.
-
-    Attributes
-    ----------
-    foreground:
-        Background subtraction against plates (:class:`ForegroundParams`).
-    mog:
-        Adaptive subtraction where a camera has no plate (:class:`MogParams`).
-    edge_ksize, edge_sigma:
-        Gaussian of the gradient map; sigma 0 = OpenCV's default (2.3 px for
-        13). Default 13, where the paper has 5×5: the tracked model's radii are
-        a guess and the person is not made of cones, so the model's outline
-        lies a few pixels off the observed one, beyond the 2 px that a 5×5 map
-        reaches. Chosen on CMU 131_01 (docs/tuning.md, "The gradient map's
-        width"); ``markerless track --config`` with ``edge_ksize = 5`` gives
-        the paper's map.
-    region_blur:
-        Blur of the region map (0: off).
-    """
-
-    foreground: ForegroundParams = field(default_factory=ForegroundParams)
-    mog: MogParams = field(default_factory=MogParams)
-    edge_ksize: int = setting(13, rule=ODD)
-    edge_sigma: float = setting(0.0)
-    region_blur: int = setting(0, rule=ODD_OR_OFF)
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-
-
-def mask_source(sequence: Sequence, camera: str) -> Literal["masks", "background", "mog"]:
-    """Where :func:`iter_observations` takes a camera's foreground from."""
-    if sequence.has_masks(camera):
-        return "masks"
-    if sequence.has_background(camera):
-        return "background"
-    return "mog"
-
-
-def iter_observations(
-    sequence: Sequence,
-    params: ObserveParams = ObserveParams(),
-    cameras: SequenceOf[str] | None = None,
-    start: int = 0,
-    stop: int | None = None,
-) -> Iterator[tuple[int, Observation]]:
-    """Stream the observations of a sequence, one frame at a time.
-
-    Per camera the foreground comes from ``masks/<cam>/`` when present, else
-    from background subtraction against ``background/<cam>.png``, else from
-    MOG2 learnt from frame ``start`` on (see :func:`mask_source`). Videos are
-    decoded only for cameras that need them. Iteration ends early, with a
-    warning, if a video is truncated (see :meth:`Sequence.iter_frames`).
-
-    Parameters
-    ----------
-    sequence:
-        An opened sequence.
-    params:
-        Settings.
-    cameras:
-        V camera names (default: all, in calibration order).
-    start, stop:
-        Frame range (default: all frames).
-
-    Yields
-    ------
-    f : int
-        Frame number.
-    observation : Observation
-        V views, in the order of ``cameras``.
-    """
-    names = tuple(sequence.camera_names if cameras is None else cameras)
-    sources = {name: mask_source(sequence, name) for name in names}
-    from_masks = [n for n in names if sources[n] == "masks"]
-    from_images = [n for n in names if sources[n] != "masks"]
-    subtractors = {n: PlateForeground(sequence.read_background(n), params.foreground) if sources[n] == "background"
-                   else MogForeground(params.mog) for n in from_images}
-    stop = sequence.n_frames if stop is None else stop
-
-    mask_stream = sequence.iter_masks(from_masks, start, stop) if from_masks else None
-    image_stream = sequence.iter_frames(from_images, start, stop) if from_images else None
-    try:
-        for f in range(start, stop):
-            views: dict[str, np.ndarray] = {}
-            if mask_stream is not None:
-                item = next(mask_stream, None)
-                if item is None:
-                    return
-                views.update(zip(from_masks, item[1]))
-            if image_stream is not None:
-                item = next(image_stream, None)
-                if item is None:
-                    return
-                for name, image in zip(from_images, item[1]):
-                    views[name] = subtractors[name].apply(image)
-            masks = np.stack([views[n] for n in names])
-            yield f, observe_frame(masks, params.edge_ksize, params.edge_sigma, params.region_blur)
-    finally:
-        for stream in (mask_stream, image_stream):
-            if stream is not None:
-                stream.close()
-
-
-def prefetch(items: Iterator, depth: int = 2) -> Iterator:
-    """Run an iterator in a background thread, ``depth`` items ahead of its consumer.
-
-    Decoding images, background subtraction and edge maps (OpenCV, which releases
-    the GIL) then overlap with the filter of the previous frame. Items arrive in
-    order; an exception in the producer is raised in the consumer; closing the
-    returned generator stops the producer.
-    """
-    import queue
-    import threading
-
-    buffer: queue.Queue = queue.Queue(maxsize=depth)
-    stop = threading.Event()
-    done = object()
-
-    def produce() -> None:
-        try:
-            for item in items:
-                while not stop.is_set():
-                    try:
-                        buffer.put(("item", item), timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
-                if stop.is_set():
-                    break
-            buffer.put(("end", done))
-        except BaseException as exc:  # handed to the consumer, which re-raises it
-            buffer.put(("error", exc))
-        finally:
-            close = getattr(items, "close", None)
-            if close is not None:
-                close()
-
-    thread = threading.Thread(target=produce, name="markerless-prefetch", daemon=True)
-    thread.start()
-    try:
-        while True:
-            kind, value = buffer.get()
-            if kind == "end":
-                return
-            if kind == "error":
-                raise value
-            yield value
-    finally:
-        stop.set()
-        while thread.is_alive():  # drain so a producer blocked on put() can finish
-            try:
-                buffer.get(timeout=0.1)
-            except queue.Empty:
-                pass
-        thread.join()
 
 
 def mask_iou(a: np.ndarray, b: np.ndarray) -> float:

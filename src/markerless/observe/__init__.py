@@ -1,0 +1,60 @@
+"""The observation stage: foreground masks, edge (gradient) maps and region maps.
+
+Three modules, one step each:
+
+- :mod:`markerless.observe.foreground` — where the person is: background
+  subtraction against a plate (:func:`foreground_mask`, :class:`PlateForeground`)
+  or an adaptive model (:class:`MogForeground`), and the cleanup of masks;
+- :mod:`markerless.observe.maps` — what the likelihood reads: the gradient and
+  region maps of a frame's masks (:func:`observe_frame` -> :class:`Observation`);
+- :mod:`markerless.observe.stream` — the two over a sequence
+  (:func:`iter_observations`, :class:`ObserveParams`), read ahead in a thread
+  (:func:`prefetch`).
+
+Their public names are all importable from here::
+
+    from markerless.observe import ObserveParams, iter_observations
+    for f, obs in iter_observations(open_sequence("SEQ"), ObserveParams()):
+        obs.masks, obs.edges, obs.regions          # (V, H, W) each
+"""
+
+from markerless.observe.foreground import (
+    GAIN_STRIDE,
+    ForegroundParams,
+    MaskCleanup,
+    MogForeground,
+    MogParams,
+    PlateForeground,
+    clean_mask,
+    estimate_gain,
+    fill_holes,
+    foreground_mask,
+    keep_largest_components,
+    mask_iou,
+)
+from markerless.observe.maps import Observation, edge_map, edge_normaliser, observe_frame, region_map
+from markerless.observe.stream import ObserveParams, iter_observations, mask_source, prefetch
+
+__all__ = [
+    "GAIN_STRIDE",
+    "ForegroundParams",
+    "MaskCleanup",
+    "MogForeground",
+    "MogParams",
+    "Observation",
+    "ObserveParams",
+    "PlateForeground",
+    "clean_mask",
+    "edge_map",
+    "edge_normaliser",
+    "estimate_gain",
+    "fill_holes",
+    "foreground_mask",
+    "iter_observations",
+    "keep_largest_components",
+    "mask_iou",
+    "mask_source",
+    "observe_frame",
+    "prefetch",
+    "region_map",
+]

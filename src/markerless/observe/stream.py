@@ -1,0 +1,190 @@
+"""The observation stage over a sequence: one :class:`~markerless.observe.maps.Observation` per frame.
+
+:func:`iter_observations` streams a sequence's frames, taking per camera the
+precomputed masks when the folder has them, else background subtraction
+against the plate, else MOG2 (:mod:`markerless.observe.foreground`), and turns
+each frame's masks into edge and region maps (:mod:`markerless.observe.maps`);
+:class:`ObserveParams` holds the settings of all of it. :func:`prefetch` runs
+the stream a few frames ahead, in a thread, while the filter works::
+
+    seq = open_sequence("SEQ")
+    for f, obs in prefetch(iter_observations(seq, ObserveParams())):
+        obs.masks, obs.edges, obs.regions          # (V, H, W) each
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence as SequenceOf
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+from markerless.observe.foreground import ForegroundParams, MogForeground, MogParams, PlateForeground
+from markerless.observe.maps import Observation, observe_frame
+from markerless.schema import ODD, ODD_OR_OFF, check_fields, setting
+
+if TYPE_CHECKING:
+    from markerless.io.sequence import Sequence
+
+__all__ = ["ObserveParams", "iter_observations", "mask_source", "prefetch"]
+
+
+@dataclass(frozen=True)
+class ObserveParams:
+    """Settings of the observation stage.
+
+    Attributes
+    ----------
+    foreground:
+        Background subtraction against plates (:class:`ForegroundParams`).
+    mog:
+        Adaptive subtraction where a camera has no plate (:class:`MogParams`).
+    edge_ksize, edge_sigma:
+        Gaussian of the gradient map; sigma 0 = OpenCV's default (2.3 px for
+        13). Default 13, where the paper has 5×5: the tracked model's radii are
+        a guess and the person is not made of cones, so the model's outline
+        lies a few pixels off the observed one, beyond the 2 px that a 5×5 map
+        reaches. Chosen on CMU 131_01 (docs/tuning.md, "The gradient map's
+        width"); ``markerless track --config`` with ``edge_ksize = 5`` gives
+        the paper's map.
+    region_blur:
+        Blur of the region map (0: off).
+    """
+
+    foreground: ForegroundParams = field(default_factory=ForegroundParams)
+    mog: MogParams = field(default_factory=MogParams)
+    edge_ksize: int = setting(13, rule=ODD)
+    edge_sigma: float = setting(0.0)
+    region_blur: int = setting(0, rule=ODD_OR_OFF)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+
+def mask_source(sequence: Sequence, camera: str) -> Literal["masks", "background", "mog"]:
+    """Where :func:`iter_observations` takes a camera's foreground from."""
+    if sequence.has_masks(camera):
+        return "masks"
+    if sequence.has_background(camera):
+        return "background"
+    return "mog"
+
+
+def iter_observations(
+    sequence: Sequence,
+    params: ObserveParams = ObserveParams(),
+    cameras: SequenceOf[str] | None = None,
+    start: int = 0,
+    stop: int | None = None,
+) -> Iterator[tuple[int, Observation]]:
+    """Stream the observations of a sequence, one frame at a time.
+
+    Per camera the foreground comes from ``masks/<cam>/`` when present, else
+    from background subtraction against ``background/<cam>.png``, else from
+    MOG2 learnt from frame ``start`` on (see :func:`mask_source`). Videos are
+    decoded only for cameras that need them. Iteration ends early, with a
+    warning, if a video is truncated (see :meth:`Sequence.iter_frames`).
+
+    Parameters
+    ----------
+    sequence:
+        An opened sequence.
+    params:
+        Settings.
+    cameras:
+        V camera names (default: all, in calibration order).
+    start, stop:
+        Frame range (default: all frames).
+
+    Yields
+    ------
+    f : int
+        Frame number.
+    observation : Observation
+        V views, in the order of ``cameras``.
+    """
+    names = tuple(sequence.camera_names if cameras is None else cameras)
+    sources = {name: mask_source(sequence, name) for name in names}
+    from_masks = [n for n in names if sources[n] == "masks"]
+    from_images = [n for n in names if sources[n] != "masks"]
+    subtractors = {n: PlateForeground(sequence.read_background(n), params.foreground) if sources[n] == "background"
+                   else MogForeground(params.mog) for n in from_images}
+    stop = sequence.n_frames if stop is None else stop
+
+    mask_stream = sequence.iter_masks(from_masks, start, stop) if from_masks else None
+    image_stream = sequence.iter_frames(from_images, start, stop) if from_images else None
+    try:
+        for f in range(start, stop):
+            views: dict[str, np.ndarray] = {}
+            if mask_stream is not None:
+                item = next(mask_stream, None)
+                if item is None:
+                    return
+                views.update(zip(from_masks, item[1]))
+            if image_stream is not None:
+                item = next(image_stream, None)
+                if item is None:
+                    return
+                for name, image in zip(from_images, item[1]):
+                    views[name] = subtractors[name].apply(image)
+            masks = np.stack([views[n] for n in names])
+            yield f, observe_frame(masks, params.edge_ksize, params.edge_sigma, params.region_blur)
+    finally:
+        for stream in (mask_stream, image_stream):
+            if stream is not None:
+                stream.close()
+
+
+def prefetch(items: Iterator, depth: int = 2) -> Iterator:
+    """Run an iterator in a background thread, ``depth`` items ahead of its consumer.
+
+    Decoding images, background subtraction and edge maps (OpenCV, which releases
+    the GIL) then overlap with the filter of the previous frame. Items arrive in
+    order; an exception in the producer is raised in the consumer; closing the
+    returned generator stops the producer.
+    """
+    import queue
+    import threading
+
+    buffer: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+    done = object()
+
+    def produce() -> None:
+        try:
+            for item in items:
+                while not stop.is_set():
+                    try:
+                        buffer.put(("item", item), timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    break
+            buffer.put(("end", done))
+        except BaseException as exc:  # handed to the consumer, which re-raises it
+            buffer.put(("error", exc))
+        finally:
+            close = getattr(items, "close", None)
+            if close is not None:
+                close()
+
+    thread = threading.Thread(target=produce, name="markerless-prefetch", daemon=True)
+    thread.start()
+    try:
+        while True:
+            kind, value = buffer.get()
+            if kind == "end":
+                return
+            if kind == "error":
+                raise value
+            yield value
+    finally:
+        stop.set()
+        while thread.is_alive():  # drain so a producer blocked on put() can finish
+            try:
+                buffer.get(timeout=0.1)
+            except queue.Empty:
+                pass
+        thread.join()
