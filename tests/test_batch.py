@@ -29,7 +29,6 @@ from markerless.batch import (  # noqa: E402
     DaskSettings,
     JobResult,
     SequenceSpec,
-    batch_command,
     find_sequences,
     job_label,
     load_manifest,
@@ -42,6 +41,7 @@ from markerless.batch import (  # noqa: E402
     security_from_files,
     write_summary,
 )
+from markerless.cli import batch_command  # noqa: E402
 from markerless.errors import InputError  # noqa: E402
 from markerless.track import CHECKPOINT, TrackConfig, track_sequence  # noqa: E402
 

@@ -528,6 +528,81 @@ def report(
     console.print(f"wrote [bold]{escape(str(path))}[/]", highlight=False)
 
 
+def summary_table(results):
+    """A :class:`rich.table.Table` of batch results (:class:`markerless.batch.JobResult`), errors shortened."""
+    from rich.table import Table
+
+    table = Table(title="batch summary", show_header=True)
+    for name, justify in (("sequence", "left"), ("settings", "left"), ("3D error mm", "right"),
+                          ("precision", "right"), ("recall", "right"), ("ms / frame", "right"),
+                          ("evals / frame", "right"), ("status", "left")):
+        table.add_column(name, justify=justify)
+    for r in results:
+        m = r.metrics or {}
+
+        def fmt(key: str, spec: str, scale: float = 1.0) -> str:
+            value = m.get(key)
+            return "" if value is None else format(float(value) * scale, spec)
+
+        status = r.status if r.error is None else f"{r.status}: {_shorten(r.error, 70)}"
+        style = None if r.ok else "red"
+        table.add_row(r.sequence, r.label, fmt("mpjpe_mm", ".1f"), fmt("precision", ".3f"), fmt("recall", ".3f"),
+                      fmt("seconds_per_frame", ".0f", 1e3), fmt("evaluations_per_frame", ".0f"), status,
+                      style=style)
+    return table
+
+
+def _shorten(text: str, limit: int) -> str:
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+def batch_command(sources, out: Path | None = None, *, settings=(), sweep=(), scheduler: str | None = None,
+                  workers: int | None = None, dashboard: bool = False, tls_ca_file: Path | None = None,
+                  tls_client_cert: Path | None = None, tls_client_key: Path | None = None,
+                  console: Console = console, err_console: Console = err_console):
+    """Everything ``markerless batch`` does: plan (:func:`markerless.batch.plan_batch`), run the jobs on Dask
+    with progress bars, write ``OUT/summary.csv`` and print it. Returns the :class:`~markerless.batch.JobResult` s.
+
+    ``settings`` and ``sweep`` are ``--set``/``--sweep`` texts; ``scheduler`` .. ``tls_client_key`` override the
+    manifest's ``[dask]`` table. Raises :class:`InputError` for bad sources, manifest or options, before any job runs.
+    """
+    from markerless.batch import DaskSettings, local_workers, open_client, plan_batch, run_batch, write_summary
+
+    dask = DaskSettings(scheduler=scheduler, workers=workers, dashboard=dashboard, tls_ca_file=tls_ca_file,
+                        tls_client_cert=tls_client_cert, tls_client_key=tls_client_key)
+    plan = plan_batch(sources, out, settings=settings, sweep=sweep, dask=dask)
+    jobs = plan.jobs
+    where = plan.dask.scheduler or f"a local cluster of {local_workers(len(jobs), plan.dask.workers)} workers"
+    err_console.print(f"{len(jobs)} jobs ({plan.n_sequences} sequences) on {where}", highlight=False)
+    per_sequence: dict[str, int] = {}
+    for job in jobs:
+        per_sequence[job.name] = per_sequence.get(job.name, 0) + 1
+    with open_client(plan.dask, len(jobs)) as client, Progress(
+            TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("jobs"),
+            TextColumn("{task.fields[failed]}"), TimeElapsedColumn(), console=err_console) as progress:
+        overall = progress.add_task("all", total=len(jobs), failed="")
+        tasks = {name: progress.add_task(f"  {name}", total=n, failed="") for name, n in per_sequence.items()}
+        failures: dict[str, int] = {}
+
+        def report(result) -> None:
+            if not result.ok:
+                failures[result.sequence] = failures.get(result.sequence, 0) + 1
+                failures["all"] = failures.get("all", 0) + 1
+            for task, key in ((tasks[result.sequence], result.sequence), (overall, "all")):
+                n_failed = failures.get(key, 0)
+                progress.update(task, advance=1, failed=f"[red]{n_failed} failed[/]" if n_failed else "")
+
+        results = run_batch(jobs, client, on_result=report)
+    plan.out.mkdir(parents=True, exist_ok=True)
+    write_summary(plan.out / "summary.csv", results)
+    console.print(summary_table(results))
+    counts = {s: sum(r.status == s for r in results) for s in dict.fromkeys(r.status for r in results)}
+    console.print(f"wrote {plan.out / 'summary.csv'}: " + ", ".join(f"{n} {s}" for s, n in counts.items()),
+                  highlight=False, soft_wrap=True)
+    return results
+
+
 @app.command()
 def batch(
     sources: list[str] = typer.Argument(..., help="Sequence folders, folders of them, globs, or one manifest .toml."),
@@ -543,12 +618,10 @@ def batch(
     tls_key: Path | None = typer.Option(None, "--tls-key", dir_okay=False, help="TLS: client key."),
 ) -> None:
     """Track many sequences (and settings sweeps) on Dask; finished runs are skipped, so a re-run resumes."""
-    from markerless.batch import batch_command
-
     with user_errors():
         results = batch_command(sources, out, scheduler=scheduler, workers=workers, settings=set_, sweep=sweep,
                                 dashboard=dashboard, tls_ca_file=tls_ca_file, tls_client_cert=tls_cert,
-                                tls_client_key=tls_key, console=console, err_console=err_console)
+                                tls_client_key=tls_key)
     if not all(r.ok for r in results):
         raise typer.Exit(code=1)
 
