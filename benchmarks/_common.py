@@ -1,4 +1,11 @@
-"""Shared helpers of the benchmark scripts: machine description and timing."""
+"""Shared helpers of the benchmark scripts: where the motion clips are, machine description and timing.
+
+The package reads CMU BVH clips only from the folder ``MARKERLESS_MOCAP_DIR``
+names. The benchmarks know the developer layout, ``shared/data/mocap/cmu``
+beside the checkout (or beside a folder that holds it): importing this module
+names that folder when the variable is not set, and a script's ``--mocap-dir``
+(:func:`use_mocap_dir`) names another.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +19,23 @@ from pathlib import Path
 import numpy as np
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+MOCAP_MISSING = "no CMU BVH clips: set MARKERLESS_MOCAP_DIR or pass --mocap-dir (docs/motion-data.md)"
+"""What a benchmark that needs real motion says where there is none."""
+
+_DEVELOPER_LAYOUT = Path("shared", "data", "mocap", "cmu")
+
+if not os.environ.get("MARKERLESS_MOCAP_DIR"):
+    for _above in DOCS.parent.parents:
+        if any((_above / _DEVELOPER_LAYOUT).glob("*.bvh")):
+            os.environ["MARKERLESS_MOCAP_DIR"] = str(_above / _DEVELOPER_LAYOUT)
+            break
+
+
+def use_mocap_dir(folder: Path | None) -> None:
+    """Name the CMU clip folder of this run (a script's ``--mocap-dir``; None keeps the variable's)."""
+    if folder is not None:
+        os.environ["MARKERLESS_MOCAP_DIR"] = str(folder)
 
 
 def machine() -> str:

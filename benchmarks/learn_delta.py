@@ -30,7 +30,7 @@ import sys
 import time
 from pathlib import Path
 
-
+from _common import MOCAP_MISSING, use_mocap_dir
 from markerless.body import load_preset
 from markerless.dynamics import format_delta, learn_delta_from_motions
 from markerless.mocap import load_motion_joints, mocap_dir
@@ -53,10 +53,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--clips", nargs="+", default=list(TRAIN_CLIPS), help="CMU clip names (file stems)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="TOML file to write")
+    parser.add_argument("--mocap-dir", type=Path, default=None,
+                        help="folder of the CMU BVH clips (default: $MARKERLESS_MOCAP_DIR, else ../shared/data/mocap/cmu)")
     args = parser.parse_args(argv)
+    use_mocap_dir(args.mocap_dir)
     folder = mocap_dir()
     if folder is None:
-        print("no CMU clips found (set MARKERLESS_MOCAP_DIR)", file=sys.stderr)
+        print(MOCAP_MISSING, file=sys.stderr)
         return 2
     model = load_preset("default")
     motions = []

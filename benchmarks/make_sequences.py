@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 import markerless
+from _common import MOCAP_MISSING, use_mocap_dir
 from markerless.cameras import default_rig
 from markerless.errors import InputError
 from markerless.joints import JOINT_INDEX
@@ -180,8 +181,7 @@ def clip_path(clip: str) -> Path:
     """The BVH file of a CMU clip in :func:`markerless.mocap.mocap_dir`."""
     folder = mocap_dir()
     if folder is None:
-        raise InputError("no CMU clips found: set MARKERLESS_MOCAP_DIR (see docs/motion-data.md)",
-                         field="MARKERLESS_MOCAP_DIR")
+        raise InputError(MOCAP_MISSING, field="MARKERLESS_MOCAP_DIR")
     path = folder / f"{clip}.bvh"
     if not path.is_file():
         raise InputError("clip not found", path=path, field="clip")
@@ -280,7 +280,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--recipes", type=Path, default=RECIPES, help="recipe file (default: benchmarks/recipes.toml)")
     parser.add_argument("--root", type=Path, default=None, help="where to render (default: $MARKERLESS_CACHE/sequences)")
     parser.add_argument("--list", action="store_true", help="list the sequences and whether they are up to date")
+    parser.add_argument("--mocap-dir", type=Path, default=None,
+                        help="folder of the CMU BVH clips (default: $MARKERLESS_MOCAP_DIR, else ../shared/data/mocap/cmu)")
     args = parser.parse_args(argv)
+    use_mocap_dir(args.mocap_dir)
     try:
         recipes = load_recipes(args.recipes)
         root = cache_root() / "sequences" if args.root is None else args.root

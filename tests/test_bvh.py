@@ -73,15 +73,9 @@ def toy() -> Motion:
     return parse_bvh(TOY, "toy.bvh")
 
 
-def clips() -> list[Path]:
-    folder = mocap_dir()
-    if folder is None:
-        pytest.skip("no CMU BVH clips found: set MARKERLESS_MOCAP_DIR or put them in "
-                    "../shared/data/mocap/cmu (see docs/motion-data.md)")
-    found = sorted(folder.glob("*.bvh"))
-    if not found:
-        pytest.skip(f"no .bvh files in {folder}")
-    return found
+@pytest.fixture
+def clips(cmu_dir) -> list[Path]:
+    return sorted(cmu_dir.glob("*.bvh"))
 
 
 # ----------------------------------------------------------------------------- parsing
@@ -205,8 +199,8 @@ def test_write_read_round_trip(tmp_path):
     assert format_bvh(back) == path.read_text()              # a fixed point
 
 
-def test_real_clips_round_trip_exactly(tmp_path):
-    for clip in clips():
+def test_real_clips_round_trip_exactly(tmp_path, clips):
+    for clip in clips:
         m = read_bvh(clip)
         write_bvh(tmp_path / clip.name, m)
         back = read_bvh(tmp_path / clip.name)
@@ -315,16 +309,16 @@ def test_bvh_to_world_is_a_proper_rotation():
     np.testing.assert_array_equal(BVH_TO_WORLD @ BVH_TO_WORLD.T, np.eye(3))
 
 
-def test_clip_styles_units_and_reference_frames():
-    for clip in clips():
+def test_clip_styles_units_and_reference_frames(clips):
+    for clip in clips:
         m = read_bvh(clip)
         assert detect_style(m) == ("older" if clip.stem == "131_01" else "cgspeed"), clip
         assert detect_units(m) == "cmu", clip
         assert has_reference_frame(m) == (clip.stem != "131_01"), clip
 
 
-def test_clip_joints_rigid_upright_and_sized():
-    for clip in clips():
+def test_clip_joints_rigid_upright_and_sized(clips):
+    for clip in clips:
         m = read_bvh(clip)
         joints = motion_joints(m)
         assert joints.shape == (m.n_frames, 15, 3)
@@ -340,9 +334,9 @@ def test_clip_joints_rigid_upright_and_sized():
         assert np.mean(z[:, J["pelvis"]] > ankles) > 0.95, clip.name
 
 
-def test_clip_left_is_on_the_left():
+def test_clip_left_is_on_the_left(clips):
     """A proper (not mirrored) axis change: the left hip is on the walker's left."""
-    for clip in clips():
+    for clip in clips:
         if clip.stem not in ("16_27", "23_22", "127_04"):  # walking clips
             continue
         joints, fps = load_motion_joints(clip)
@@ -353,8 +347,8 @@ def test_clip_left_is_on_the_left():
         assert moving.sum() > 30 and np.mean(side[moving] > 0) > 0.95, clip.name
 
 
-def test_load_motion_joints_skips_reference_and_resamples():
-    for clip in clips():
+def test_load_motion_joints_skips_reference_and_resamples(clips):
+    for clip in clips:
         m = read_bvh(clip)
         full = motion_joints(m)
         joints, fps = load_motion_joints(clip, fps=60.0)
@@ -440,6 +434,12 @@ def test_resample_identities():
 def test_mocap_dir_env_var(tmp_path, monkeypatch):
     monkeypatch.setenv("MARKERLESS_MOCAP_DIR", str(tmp_path))
     assert mocap_dir() == tmp_path
+    layout = tmp_path / "shared" / "data" / "mocap" / "cmu"  # the developer layout, around the working directory
+    layout.mkdir(parents=True)
+    (layout / "01_01.bvh").write_text("")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("MARKERLESS_MOCAP_DIR")
+    assert mocap_dir() is None  # the package does not look for it
     monkeypatch.setenv("MARKERLESS_MOCAP_DIR", str(tmp_path / "nope"))
     with pytest.raises(InputError, match="MARKERLESS_MOCAP_DIR"):
         mocap_dir()

@@ -302,11 +302,11 @@ def load_motion_joints(
 
 
 def mocap_dir() -> Path | None:
-    """The folder of CMU BVH clips, or ``None`` if there is none.
+    """The folder of CMU BVH clips that ``$MARKERLESS_MOCAP_DIR`` names, or ``None`` when it is not set.
 
-    ``MARKERLESS_MOCAP_DIR`` wins when set. Otherwise ``shared/data/mocap/cmu`` is
-    looked for beside (``<repo>/../shared/...``) and inside the repository that holds
-    this package, then beside and inside the current directory and its parents.
+    The package never guesses where clips are kept: the user names the folder
+    (the variable, or the clips' paths on the command line), and so do the
+    tests and benchmarks, which know the developer layout (docs/motion-data.md).
 
     Raises
     ------
@@ -314,16 +314,9 @@ def mocap_dir() -> Path | None:
         If ``MARKERLESS_MOCAP_DIR`` is set but is not a folder.
     """
     env = os.environ.get("MARKERLESS_MOCAP_DIR")
-    if env:
-        folder = Path(env).expanduser()
-        if not folder.is_dir():
-            raise InputError("is not a folder", path=folder, field="MARKERLESS_MOCAP_DIR")
-        return folder
-    rel = Path("shared", "data", "mocap", "cmu")
-    repo = Path(__file__).resolve().parents[2]
-    cwd = Path.cwd().resolve()
-    for base in (repo, cwd, *cwd.parents):
-        for cand in (base.parent / rel, base / rel):
-            if cand.is_dir() and any(cand.glob("*.bvh")):
-                return cand
-    return None
+    if not env:
+        return None
+    folder = Path(env).expanduser()
+    if not folder.is_dir():
+        raise InputError("is not a folder", path=folder, field="MARKERLESS_MOCAP_DIR")
+    return folder
