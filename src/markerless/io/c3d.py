@@ -90,7 +90,7 @@ def write_c3d(
     first_frame:
         0-based number of the first frame (the file stores it 1-based).
     y_up:
-        Write y-up axes (:data:`WORLD_TO_Y_UP`); default keeps the world's z-up,
+        Write y-up axes (:data:`~markerless.io.units.WORLD_TO_Y_UP`); default keeps the world's z-up,
         the usual lab convention.
     """
     c3d = _c3d()

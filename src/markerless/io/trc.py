@@ -110,7 +110,7 @@ def format_trc(
     units:
         ``"mm"`` (default), ``"cm"`` or ``"m"``.
     y_up:
-        Y-up axes (:data:`WORLD_TO_Y_UP`, default: OpenSim is y-up) or the world's z-up.
+        Y-up axes (:data:`~markerless.io.units.WORLD_TO_Y_UP`, default: OpenSim is y-up) or the world's z-up.
     frames:
         ``(F,)`` 0-based frame numbers; default ``0..F-1``.
     filename:
@@ -174,7 +174,7 @@ def read_trc(path: str | Path, y_up: bool = True) -> TrcData:
         The file (OpenSim's layout; blank lines between header and data are skipped,
         CRLF line endings accepted).
     y_up:
-        Whether the file's axes are y-up (:data:`WORLD_TO_Y_UP`, undone here) or
+        Whether the file's axes are y-up (:data:`~markerless.io.units.WORLD_TO_Y_UP`, undone here) or
         already the world's z-up axes.
 
     Returns
