@@ -158,8 +158,8 @@ class HPFSettings:
         limits ``explore_tries`` times, keeping a draw whose first two segments
         lie on the foreground in every view (mask lookups only, no likelihood
         evaluations). A lost, folded arm needs several rotations to change at
-        once to get out. Needs a score with ``foreground_hits`` and ``n_views``
-        (:class:`markerless.likelihood.FrameScore`).
+        once to get out. Needs a score that is a
+        :class:`~markerless.scoring.SilhouetteProbe` (:class:`markerless.likelihood.FrameScore` is).
     search_limbs, limb_search, search_margin:
         Not in the paper (default: no search): after the first fine round, the
         fraction ``limb_search`` of the M fine evaluations searches the limbs
