@@ -96,6 +96,20 @@ def test_report_shows_the_metrics_and_settings(evil_report):
         assert f"<th>{name}</th><td>{metrics['per_joint_mm'][name]:.1f} mm</td>" in text
 
 
+def test_empty_settings_say_what_they_mean(tmp_path):
+    """An empty list is "none" (explore_limbs, search_limbs), except views, where it is every camera."""
+    out, seq = make_run(tmp_path, n_frames=2, extra_settings='explore_limbs = []\nsearch_limbs = ["l_uarm", "r_uarm"]\n'
+                                                             'delta_file = ""\n')
+    run_toml = out / "run.toml"
+    run_toml.write_text(re.sub(r"^views = .*$", "views = []", run_toml.read_text(), flags=re.M), encoding="utf-8")
+    text = write_report(out, seq, n_stills=1, still_width=160).read_text(encoding="utf-8")
+    assert "<th>config.explore_limbs</th><td>(none)</td>" in text
+    assert "<th>config.search_limbs</th><td>l_uarm, r_uarm</td>" in text
+    assert "<th>config.views</th><td>(all cameras)</td>" in text
+    assert "<th>config.delta_file</th><td>(the shipped δ)</td>" in text
+    assert "(all)" not in text
+
+
 def test_report_without_sequence_or_metrics(tmp_path):
     out, seq = make_run(tmp_path, n_frames=4, metrics=False)
     shutil.rmtree(seq)

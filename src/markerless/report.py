@@ -187,11 +187,21 @@ def _table(rows: list[tuple[str, str]], head: tuple[str, str] | None = None, cls
     return "".join(out)
 
 
-def _setting_text(value: Any) -> str:
+_EMPTY_MEANS: dict[str, str] = {
+    "config.views": "(all cameras)",
+    "config.delta_file": "(the shipped δ)",
+}
+"""What an empty list or string means for the settings where it is not "none" (TrackConfig's docstring)."""
+
+
+def _setting_text(key: str, value: Any) -> str:
+    """A run.toml value as the settings table shows it; an empty list or string says what it means."""
     if isinstance(value, bool):
         return "true" if value else "false"
+    if isinstance(value, (list, tuple, str)) and len(value) == 0:
+        return _EMPTY_MEANS.get(key, "(none)")
     if isinstance(value, (list, tuple)):
-        return ", ".join(_setting_text(v) for v in value) or "(all)"
+        return ", ".join(_setting_text(key, v) for v in value)
     if isinstance(value, dict):
         return json.dumps(value, ensure_ascii=False, default=str)
     return str(value)
@@ -201,9 +211,9 @@ def _settings_rows(settings: dict) -> list[tuple[str, str]]:
     rows = []
     for table, values in settings.items():
         if isinstance(values, dict):
-            rows += [(f"{table}.{k}", _setting_text(v)) for k, v in values.items()]
+            rows += [(f"{table}.{k}", _setting_text(f"{table}.{k}", v)) for k, v in values.items()]
         else:
-            rows.append((str(table), _setting_text(values)))
+            rows.append((str(table), _setting_text(str(table), values)))
     return rows
 
 
