@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import sys
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import cv2
@@ -123,8 +123,12 @@ def _read_back(path: Path) -> tuple[dict[str, set[int]], dict[str, dict[str, lis
     return frames, values
 
 
-def test_tracked_run_is_logged_and_reads_back(seq, tmp_path):
+def test_tracked_run_is_logged_and_reads_back(seq, tmp_path, monkeypatch):
     rr = pytest.importorskip("rerun")
+    # The SDK's default batcher, told by these to flush after every row, would write a chunk per entity and
+    # frame; the collector's own batching must still give every entity one chunk.
+    monkeypatch.setenv("RERUN_FLUSH_TICK_SECS", "0")
+    monkeypatch.setenv("RERUN_FLUSH_NUM_BYTES", "0")
     path = tmp_path / "logs" / "run.rrd"  # the folder is created
     with RerunCollector(path, images=open_sequence(seq), max_particles=8) as collector:
         result = track_sequence(seq, tmp_path / "out", TrackConfig(coarse=20, fine=20), collectors=[collector])
@@ -139,6 +143,12 @@ def test_tracked_run_is_logged_and_reads_back(seq, tmp_path):
 
     frames, values = _read_back(path)
     want = set(range(FRAMES))
+    from rerun.chunk import RrdReader
+
+    chunks = Counter(chunk.entity_path.lstrip("/") for chunk in RrdReader(path).stream())
+    timed_entities = [e for e in chunks if frames.get(e)]
+    assert len(timed_entities) >= 20 and all(chunks[e] == 1 for e in timed_entities), chunks
+    assert sum(chunks.values()) <= len(chunks) + 8  # the static rows: a few more than one chunk per entity
     timed = ["world/estimate/joints", "world/estimate/skeleton", "world/coarse/joints", "world/coarse/skeleton",
              "world/particles/coarse", "world/particles/fine", "metrics/log_likelihood", "metrics/n_evaluations",
              "metrics/ess", *(f"world/cameras/{c}/{e}" for c in ("C1", "C2")

@@ -39,6 +39,18 @@ so dragging the time slider replays the run. World units are mm, z up
 ``metrics/<name>``                     Scalars: log-likelihood, evaluations, ESS
 =====================================  ===============================================
 
+Chunks
+------
+Rerun stores a recording as *chunks*: columns of one entity's rows. The SDK's
+batcher closes a chunk for every entity at each of its ticks (200 ms), so a
+run tracked at a few frames a second got about one chunk per entity and frame.
+The collector's recording stream batches by size instead
+(:data:`CHUNK_BYTES`, 64 MiB): rows wait in memory until that much is logged
+or the collector is closed, and then each entity gets one chunk holding all
+its frames since the last one. Four 640×480 views with images log about
+360 KB a frame, so a run of up to about 180 frames is one chunk per entity,
+plus the static rows; the memory held is bounded by :data:`CHUNK_BYTES`.
+
 Conventions
 -----------
 *Cameras.* The project's calibration maps world to camera, ``x_cam = R X + t``
@@ -84,6 +96,7 @@ if TYPE_CHECKING:
     from markerless.observe import Observation
 
 __all__ = [
+    "CHUNK_BYTES",
     "PARTICLE_CLOUDS",
     "RerunCollector",
     "bone_segments",
@@ -112,6 +125,9 @@ COARSE_COLOUR = (80, 200, 120)
 FINE_COLOUR = (170, 170, 170)
 _CLOUD_COLOURS = {"coarse": COARSE_COLOUR, "fine": FINE_COLOUR}
 PERSON_CLASS = 1
+CHUNK_BYTES = 64 << 20
+"""Logged bytes held before they are written out as one chunk per entity (and at :meth:`RerunCollector.close`)."""
+_NEVER_S = 365 * 24 * 3600.0  # the batcher's time tick: never, so that only CHUNK_BYTES and close() flush
 _BONES = np.asarray(BONES)  # (B, 2)
 _PELVIS = JOINT_INDEX["pelvis"]
 
@@ -267,7 +283,9 @@ class RerunCollector:
         self.jpeg_quality = int(jpeg_quality)
         self.frustum_mm = float(frustum_mm)
         path.parent.mkdir(parents=True, exist_ok=True)
-        self._rec = rr.RecordingStream("markerless")
+        # One chunk per entity for every CHUNK_BYTES logged, not one per entity per 200 ms tick (the SDK default).
+        self._rec = rr.RecordingStream("markerless", batcher_config=rr.ChunkBatcherConfig(
+            flush_tick=_NEVER_S, flush_num_bytes=CHUNK_BYTES))
         self._rec.save(path)
         self._rec.send_recording_name(path.stem)
         self._cameras: dict[str, tuple[str, tuple[int, int], np.ndarray]] = {}  # name -> (entity, size', S)
