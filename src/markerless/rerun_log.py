@@ -48,7 +48,8 @@ The collector's recording stream batches by size instead
 (:data:`CHUNK_BYTES`, 64 MiB): rows wait in memory until that much is logged
 or the collector is closed, and then each entity gets one chunk holding all
 its frames since the last one. Four 640×480 views with images log about
-360 KB a frame, so a run of up to about 180 frames is one chunk per entity,
+360 KB a frame (per view a 320×240 mask of 77 KB and a JPEG of 10-20 KB),
+so a run of up to about 180 frames is one chunk per entity,
 plus the static rows; the memory held is bounded by :data:`CHUNK_BYTES`.
 
 Conventions
