@@ -156,13 +156,10 @@ def test_fit_subject_recovers_exact_joints(model):
     assert fit.model.radii[0, 0] != model.radii[0, 0]  # radii follow the body size
 
 
-def test_fit_subject_on_real_frame(model):
-    from markerless.mocap import load_motion_joints, mocap_dir
+def test_fit_subject_on_real_frame(model, cmu_clip):
+    from markerless.mocap import load_motion_joints
 
-    root = mocap_dir()
-    if root is None:
-        pytest.skip("CMU clips not found (set MARKERLESS_MOCAP_DIR)")
-    joints, _ = load_motion_joints(root / "131_01.bvh", fps=60.0)
+    joints, _ = load_motion_joints(cmu_clip("131_01"), fps=60.0)
     for f in (0, 100):
         fit = fit_subject(model, joints[f])
         assert fit.mean_residual < 15.0, (f, fit.residuals)

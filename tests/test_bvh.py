@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -71,17 +70,6 @@ Frame Time: 0.0083333
 
 def toy() -> Motion:
     return parse_bvh(TOY, "toy.bvh")
-
-
-def clips() -> list[Path]:
-    folder = mocap_dir()
-    if folder is None:
-        pytest.skip("no CMU BVH clips found: set MARKERLESS_MOCAP_DIR or put them in "
-                    "../shared/data/mocap/cmu (see docs/motion-data.md)")
-    found = sorted(folder.glob("*.bvh"))
-    if not found:
-        pytest.skip(f"no .bvh files in {folder}")
-    return found
 
 
 # ----------------------------------------------------------------------------- parsing
@@ -205,8 +193,8 @@ def test_write_read_round_trip(tmp_path):
     assert format_bvh(back) == path.read_text()              # a fixed point
 
 
-def test_real_clips_round_trip_exactly(tmp_path):
-    for clip in clips():
+def test_real_clips_round_trip_exactly(tmp_path, cmu_clips):
+    for clip in cmu_clips:
         m = read_bvh(clip)
         write_bvh(tmp_path / clip.name, m)
         back = read_bvh(tmp_path / clip.name)
@@ -315,16 +303,16 @@ def test_bvh_to_world_is_a_proper_rotation():
     np.testing.assert_array_equal(BVH_TO_WORLD @ BVH_TO_WORLD.T, np.eye(3))
 
 
-def test_clip_styles_units_and_reference_frames():
-    for clip in clips():
+def test_clip_styles_units_and_reference_frames(cmu_clips):
+    for clip in cmu_clips:
         m = read_bvh(clip)
         assert detect_style(m) == ("older" if clip.stem == "131_01" else "cgspeed"), clip
         assert detect_units(m) == "cmu", clip
         assert has_reference_frame(m) == (clip.stem != "131_01"), clip
 
 
-def test_clip_joints_rigid_upright_and_sized():
-    for clip in clips():
+def test_clip_joints_rigid_upright_and_sized(cmu_clips):
+    for clip in cmu_clips:
         m = read_bvh(clip)
         joints = motion_joints(m)
         assert joints.shape == (m.n_frames, 15, 3)
@@ -340,9 +328,9 @@ def test_clip_joints_rigid_upright_and_sized():
         assert np.mean(z[:, J["pelvis"]] > ankles) > 0.95, clip.name
 
 
-def test_clip_left_is_on_the_left():
+def test_clip_left_is_on_the_left(cmu_clips):
     """A proper (not mirrored) axis change: the left hip is on the walker's left."""
-    for clip in clips():
+    for clip in cmu_clips:
         if clip.stem not in ("16_27", "23_22", "127_04"):  # walking clips
             continue
         joints, fps = load_motion_joints(clip)
@@ -353,8 +341,8 @@ def test_clip_left_is_on_the_left():
         assert moving.sum() > 30 and np.mean(side[moving] > 0) > 0.95, clip.name
 
 
-def test_load_motion_joints_skips_reference_and_resamples():
-    for clip in clips():
+def test_load_motion_joints_skips_reference_and_resamples(cmu_clips):
+    for clip in cmu_clips:
         m = read_bvh(clip)
         full = motion_joints(m)
         joints, fps = load_motion_joints(clip, fps=60.0)

@@ -16,7 +16,7 @@ from markerless.cli import app
 from markerless.errors import InputError
 from markerless.io.joints_csv import read_joints_csv
 from markerless.io.sequence import open_sequence
-from markerless.mocap import load_motion_joints, mocap_dir, motion_joints
+from markerless.mocap import load_motion_joints, motion_joints
 from markerless.synth.gait import gait_motion
 from markerless.synth.render import (
     EXTRA_SHAPES,
@@ -290,11 +290,8 @@ def test_sequence_refuses_to_mix_frames(tmp_path, gait, rig2):
         synthesize(gait[:1], 60.0, tmp_path / "s", rig2, SynthSettings(masks="none"))
 
 
-def test_cmu_clip(tmp_path, rig2):
-    folder = mocap_dir()
-    if folder is None or not (folder / "131_01.bvh").is_file():
-        pytest.skip("CMU clips not available")
-    joints, fps = load_motion_joints(folder / "131_01.bvh", 60.0)
+def test_cmu_clip(tmp_path, rig2, cmu_clip):
+    joints, fps = load_motion_joints(cmu_clip("131_01"), 60.0)
     joints, offset = centre_motion(joints[:5])
     assert offset[2] == 0.0
     out = synthesize(joints, fps, tmp_path / "cmu", rig2, SynthSettings(masks="exact", seed=2), name="131_01")

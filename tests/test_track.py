@@ -195,15 +195,12 @@ def test_bad_views_named(seq, tmp_path):
     assert "C9" in result.output
 
 
-def test_tracks_a_real_cmu_walk(tmp_path):
+def test_tracks_a_real_cmu_walk(tmp_path, cmu_clip):
     """Issue 4's acceptance run, short: CMU 131_01, 4 views, hierarchical filter 300 + 500."""
-    from markerless.mocap import load_motion_joints, mocap_dir
+    from markerless.mocap import load_motion_joints
     from markerless.synth.sequence import centre_motion
 
-    root = mocap_dir()
-    if root is None:
-        pytest.skip("CMU clips not found (set MARKERLESS_MOCAP_DIR)")
-    joints, fps = load_motion_joints(root / "131_01.bvh", fps=60.0)
+    joints, fps = load_motion_joints(cmu_clip("131_01"), fps=60.0)
     joints, _ = centre_motion(joints[:30])
     seq = tmp_path / "131_01"
     synthesize(joints, fps, seq, default_rig(4), SynthSettings(seed=5), name="131_01", rng=np.random.default_rng(5))
