@@ -12,6 +12,7 @@ by ``MARKERLESS_FIGURE_RUN``, or of a larger fake run.
 
 from __future__ import annotations
 
+import base64
 import html
 import json
 import os
@@ -19,11 +20,12 @@ import re
 import shutil
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from markerless.report import script_json, write_report
-from test_viz import make_run
+from test_viz import FPS, make_run, mp4_video_track
 
 EVIL = "<script>alert(1)</script>"
 EVIL_SETTING = 'note = "<img src=x onerror=alert(2)>"\n'
@@ -42,7 +44,7 @@ def evil_report(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("report")
     out, seq = make_run(root, name=EVIL, cameras=("C1", "C2&<b>", "C3", "C4"), n_frames=8,
                         extra_settings=EVIL_SETTING)
-    return write_report(out, seq, n_stills=5, still_width=320)
+    return write_report(out, seq, video_width=320)
 
 
 # --------------------------------------------------------------------------- without a browser
@@ -79,8 +81,7 @@ def test_report_is_self_contained(evil_report):
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:|//)""", text)
     assert not re.search(r"@import|url\(", text)
     data = _data(text)
-    assert len(data["stills"]) == 5
-    assert all(s["src"].startswith("data:image/jpeg;base64,") for s in data["stills"])
+    assert data["overlay"]["src"].startswith("data:video/mp4;base64,")
     assert np.array(data["joints3d"]).shape == (8, 15, 3)
     assert np.array(data["truth3d"]).shape == (8, 15, 3)
     assert len(data["error_mm"]) == 8 and data["per_joint_mm"]["pelvis"] > 0
@@ -102,7 +103,7 @@ def test_empty_settings_say_what_they_mean(tmp_path):
                                                              'delta_file = ""\n')
     run_toml = out / "run.toml"
     run_toml.write_text(re.sub(r"^views = .*$", "views = []", run_toml.read_text(), flags=re.M), encoding="utf-8")
-    text = write_report(out, seq, n_stills=1, still_width=160).read_text(encoding="utf-8")
+    text = write_report(out, seq, video_width=160).read_text(encoding="utf-8")
     assert "<th>config.explore_limbs</th><td>(none)</td>" in text
     assert "<th>config.search_limbs</th><td>l_uarm, r_uarm</td>" in text
     assert "<th>config.views</th><td>(all cameras)</td>" in text
@@ -110,19 +111,34 @@ def test_empty_settings_say_what_they_mean(tmp_path):
     assert "(all)" not in text
 
 
+def test_report_plays_every_frame_as_h264(evil_report, tmp_path):
+    """The overlay is one H.264 video of all 8 frames at the sequence's rate, not a few stills."""
+    data = _data(evil_report.read_text(encoding="utf-8"))
+    overlay = data["overlay"]
+    assert overlay["frames"] == data["frames"] == list(range(8)) and overlay["fps"] == FPS
+    path = tmp_path / "embedded.mp4"
+    path.write_bytes(base64.b64decode(overlay["src"].split(",", 1)[1]))
+    track = mp4_video_track(path)
+    assert track["codec"] == "avc1" and track["avcC"] and track["faststart"] and track["size"] == (320, 240)
+    cap = cv2.VideoCapture(str(path))
+    n, fps = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)), cap.get(cv2.CAP_PROP_FPS)
+    cap.release()
+    assert n == 8 and fps == FPS
+
+
 def test_report_without_sequence_or_metrics(tmp_path):
     out, seq = make_run(tmp_path, n_frames=4, metrics=False)
     shutil.rmtree(seq)
     text = write_report(out).read_text(encoding="utf-8")
     data = _data(text)
-    assert data["stills"] == [] and data["truth3d"] is None and data["error_mm"] is None
+    assert data["overlay"] is None and data["truth3d"] is None and data["error_mm"] is None
     assert "No overlay" in text and "markerless evaluate" in text
     assert ">4<" in text  # frames, from track.npz
 
 
 def test_report_computes_the_error_from_ground_truth_without_metrics(tmp_path):
     out, seq = make_run(tmp_path, n_frames=4, metrics=False)
-    data = _data(write_report(out, seq, n_stills=2, still_width=160).read_text(encoding="utf-8"))
+    data = _data(write_report(out, seq, video_width=160).read_text(encoding="utf-8"))
     est = np.array(data["joints3d"])
     truth = np.array(data["truth3d"])
     np.testing.assert_allclose(data["error_mm"], np.linalg.norm(est - truth, axis=-1).mean(-1), atol=0.1)
@@ -231,19 +247,24 @@ def test_report_in_headless_chromium(browser, evil_report):
                                  s.value = "5"; s.dispatchEvent(new Event("input")); }""")
         assert page.text_content("#skeleton-label") == "frame 5"
         assert p.changed("skeleton") > 0.001
-        # the overlay animation: slider, then play
-        src0 = page.get_attribute("#overlay-img", "src")
-        assert src0.startswith("data:image/jpeg;base64,")
-        assert page.evaluate("document.getElementById('overlay-img').naturalWidth") == 320
+        # the overlay video: the browser decodes it (H.264), the slider seeks, Play plays
+        page.wait_for_function("() => document.getElementById('overlay-video').readyState >= 2", timeout=5000)
+        video = "document.getElementById('overlay-video')"
+        assert page.evaluate(f"{video}.error") is None
+        assert page.evaluate(f"[{video}.videoWidth, {video}.videoHeight]") == [320, 240]
+        assert page.evaluate(f"{video}.duration") == pytest.approx(8 / FPS, abs=0.02)
+        assert page.text_content("#overlay-label") == "frame 0 (1/8)"
         page.evaluate("""() => { const s = document.getElementById("overlay-slider");
                                  s.value = "2"; s.dispatchEvent(new Event("input")); }""")
-        assert page.get_attribute("#overlay-img", "src") != src0
-        assert page.text_content("#overlay-label").startswith("frame ")
+        page.wait_for_function("() => !document.getElementById('overlay-video').seeking", timeout=3000)
+        assert page.text_content("#overlay-label") == "frame 2 (3/8)"
+        t0 = page.evaluate(f"{video}.currentTime")
         page.click("#overlay-play")
         assert page.text_content("#overlay-play") == "Pause"
-        page.wait_for_function("() => document.getElementById('overlay-slider').value !== '2'", timeout=3000)
+        page.wait_for_function(f"() => {video}.currentTime > {t0} + 0.05", timeout=3000)  # it plays
         page.click("#overlay-play")
-        assert page.text_content("#overlay-play") == "Play"
+        assert page.text_content("#overlay-play") == "Play" and page.evaluate(f"{video}.paused")
+        assert page.is_hidden("#overlay-error")
         # clicking a plot selects a frame in the 3D view
         page.locator("#plot-ll").scroll_into_view_if_needed()
         box = page.locator("#plot-ll").bounding_box()
@@ -280,10 +301,12 @@ def test_update_report_figure(browser, tmp_path, monkeypatch):
     try:
         assert p.errors == []
         p.page.evaluate("""() => {  // the same frame in the overlay and the 3D view
-            const r = window.markerlessReport, i = Math.min(12, r.data.stills.length - 1);
-            const s = document.getElementById("overlay-slider");
-            if (i >= 0) { s.value = String(i); s.dispatchEvent(new Event("input"));
-                          r.viewer.showFrameNumber(r.data.stills[i].frame); } }""")
+            const r = window.markerlessReport, o = r.data.overlay;
+            if (!o) return;
+            const i = Math.min(12, o.frames.length - 1), s = document.getElementById("overlay-slider");
+            s.value = String(i); s.dispatchEvent(new Event("input"));
+            r.viewer.showFrameNumber(o.frames[i]); }""")
+        p.page.wait_for_function("() => !document.getElementById('overlay-video').seeking")
         FIGURE.parent.mkdir(parents=True, exist_ok=True)
         p.page.screenshot(path=str(FIGURE), full_page=True)
     finally:

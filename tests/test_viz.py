@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import struct
 import warnings
 from pathlib import Path
 
@@ -36,6 +37,7 @@ from markerless.viz import (
     overlay_geometry,
     overlay_stills,
     tile_views,
+    write_mosaic,
     write_overlays,
 )
 
@@ -113,6 +115,49 @@ def make_run(
 @pytest.fixture(scope="module")
 def run_dirs(tmp_path_factory) -> tuple[Path, Path]:
     return make_run(tmp_path_factory.mktemp("viz"))
+
+
+def mp4_video_track(path: Path) -> dict:
+    """The first video track of an MP4 file, read from its boxes (ISO/IEC 14496-12 and -15).
+
+    Returns ``codec`` (the sample entry: ``avc1`` for H.264, ``mp4v`` for MPEG-4
+    Part 2), ``avcC`` (the H.264 configuration record is there), ``profile``
+    (its AVCProfileIndication: 66 baseline, 77 main, 100 high), ``size`` (width,
+    height) and ``faststart`` (``moov`` comes before ``mdat``).
+    """
+    data = Path(path).read_bytes()
+
+    def boxes(start: int, end: int):
+        while start + 8 <= end:
+            size, kind = struct.unpack(">I4s", data[start:start + 8])
+            head = 8
+            if size == 1:
+                size, head = struct.unpack(">Q", data[start + 8:start + 16])[0], 16
+            elif size == 0:
+                size = end - start
+            yield kind.decode("latin-1"), start + head, start + size
+            start += size
+
+    def child(kind: str, start: int, end: int) -> tuple[int, int]:
+        return next((b, e) for k, b, e in boxes(start, end) if k == kind)
+
+    top = [k for k, _, _ in boxes(0, len(data))]
+    moov = child("moov", 0, len(data))
+    for kind, b, e in boxes(*moov):
+        if kind != "trak":
+            continue
+        mdia = child("mdia", b, e)
+        hb, _ = child("hdlr", *mdia)
+        if data[hb + 8:hb + 12] != b"vide":
+            continue
+        stbl = child("stbl", *child("minf", *mdia))
+        sb, se = child("stsd", *stbl)
+        (codec, eb, ee), = list(boxes(sb + 8, se))[:1]  # version/flags, entry count, then the first entry
+        width, height = struct.unpack(">HH", data[eb + 24:eb + 28])
+        avcc = next(((b2, e2) for k, b2, e2 in boxes(eb + 78, ee) if k == "avcC"), None)  # after the 78-byte entry
+        return dict(codec=codec, avcC=avcc is not None, profile=None if avcc is None else data[avcc[0] + 1],
+                    size=(width, height), faststart=top.index("moov") < top.index("mdat"))
+    raise AssertionError(f"{path}: no video track")
 
 
 def _near(image: np.ndarray, point, colour_bgr, tol: int = 40, radius: int = 1) -> bool:
@@ -267,6 +312,9 @@ def test_write_overlays_writes_one_video_per_camera_and_a_mosaic(run_dirs):
     run, seq = load_run(out), open_sequence(seq_dir)
     geo = overlay_geometry(run.model, run.states, seq.rig, run.joints3d)
     for key, (w, h) in {"C1": (160, 120), "mosaic": (320, 240)}.items():
+        track = mp4_video_track(paths[key])  # H.264, as browsers play it: avc1 with its avcC, moov first
+        assert track == dict(codec="avc1", avcC=True, profile=track["profile"], size=(w, h), faststart=True)
+        assert track["profile"] in (66, 77, 100)  # baseline, main or high
         cap = cv2.VideoCapture(str(paths[key]))
         assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == run.n_frames
         assert (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))) == (w, h)
@@ -279,9 +327,33 @@ def test_write_overlays_writes_one_video_per_camera_and_a_mosaic(run_dirs):
     cap.release()
     assert np.abs(drawn.astype(int) - raw).mean() > 1  # something was drawn
     pelvis = geo.joints2d[3, 0, 0]
-    assert _near(drawn, pelvis, PALETTE.bgr("estimate"), tol=70, radius=2)  # survives mp4v compression
+    assert _near(drawn, pelvis, PALETTE.bgr("estimate"), tol=70, radius=2)  # survives H.264 compression
     # the mosaic's bottom-right tile is camera C4
     assert np.abs(first[120:, 160:].astype(int) - drawn).mean() < 12
+
+
+def test_odd_image_sizes_become_even_videos(tmp_path):
+    """yuv420p needs even sizes: a 161×121 camera gives a 162×122 video, its last column and row repeated."""
+    out, seq_dir = make_run(tmp_path, n_frames=3, cameras=("C1",), size=(161, 121))
+    path = write_overlays(out, seq_dir, mosaic=False)["C1"]
+    assert mp4_video_track(path)["size"] == (162, 122)
+    cap = cv2.VideoCapture(str(path))
+    n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, frame = cap.read()
+    cap.release()
+    assert ok and n == 3 and frame.shape == (122, 162, 3)
+    assert np.abs(frame[:, 161].astype(int) - frame[:, 160]).mean() < 8  # the repeated column
+
+
+def test_write_mosaic_holds_every_frame(run_dirs, tmp_path):
+    out, seq_dir = run_dirs
+    run, seq = load_run(out), open_sequence(seq_dir)
+    frames = write_mosaic(tmp_path / "m.mp4", run, seq, width=240)
+    assert frames == run.frames.tolist()
+    assert mp4_video_track(tmp_path / "m.mp4")["codec"] == "avc1"
+    cap = cv2.VideoCapture(str(tmp_path / "m.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == run.n_frames and cap.get(cv2.CAP_PROP_FPS) == FPS
+    cap.release()
 
 
 def test_overlays_stream_frame_by_frame(tmp_path):

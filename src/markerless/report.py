@@ -2,17 +2,18 @@
 
 The report is a single file that opens in any browser with no network and no
 server: the styles and scripts are inline, the run's numbers are an inline
-JSON document, and the overlay frames are JPEG ``data:`` URIs. A
-Content-Security-Policy ``<meta>`` forbids every fetch except ``data:`` images,
-so the page cannot reach out even by mistake. It shows, top to bottom:
+JSON document, and the overlay video is an MP4 ``data:`` URI. A
+Content-Security-Policy ``<meta>`` forbids every fetch except ``data:`` images
+and media, so the page cannot reach out even by mistake. It shows, top to bottom:
 
 1. **Summary** — the metrics of ``metrics.json`` (3D error, silhouette
    precision and recall, likelihood, evaluations and seconds per frame); when
    there is no ``metrics.json`` yet, what ``track.npz`` and the ground truth
    give, and a hint to run ``markerless evaluate``.
-2. **Overlay** — a few dozen evenly spaced frames of the overlay mosaic
-   (:func:`markerless.viz.overlay_stills`) cycled by a script, with play/pause
-   and a frame slider.
+2. **Overlay** — every frame of the overlay mosaic as one H.264 video
+   (:func:`markerless.viz.write_overlays`' mosaic, :func:`markerless.viz.write_mosaic`)
+   at the sequence's frame rate, with play/pause, a frame slider and the frame
+   number; a browser that cannot play H.264 says so and points to the videos.
 3. **3D skeleton** — the 15 estimated joints (orange) and the ground truth
    (magenta) drawn on a ``<canvas>`` with a floor grid; drag to rotate, wheel
    to zoom, perspective or orthographic projection, a frame slider, and the
@@ -38,6 +39,7 @@ import html
 import json
 import math
 import re
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +49,7 @@ from markerless import __version__
 from markerless.io.sequence import Sequence
 from markerless.joints import JOINT_NAMES
 from markerless.io.run import TrackedRun, ground_truth, load_run, run_sequence
-from markerless.viz import BONES, PALETTE, overlay_stills
+from markerless.viz import BONES, PALETTE, write_mosaic
 
 __all__ = ["report_data", "render_report", "script_json", "write_report"]
 
@@ -97,8 +99,7 @@ def report_data(
     run: TrackedRun,
     seq: Sequence | None,
     *,
-    n_stills: int = 36,
-    still_width: int = 720,
+    video_width: int = 720,
     max_frames_3d: int = 3000,
 ) -> dict:
     """Everything the page's script draws, as plain JSON-ready values.
@@ -108,7 +109,9 @@ def report_data(
     ``per_joint_mm`` (joint -> mean error, or None), the
     3D viewer's ``joints3d`` and ``truth3d`` (F3, J, 3) mm on every
     ⌈F / max_frames_3d⌉-th frame (``frames3d``), ``bones``, ``joint_names``,
-    ``fps``, ``colours`` and ``stills`` (``[{"frame": f, "src": data URI}]``).
+    ``fps``, ``colours`` and ``overlay``: None without the sequence, else
+    ``{"frames": [f, ...], "fps": rate, "src": data URI}``, the H.264 mosaic
+    ``video_width`` pixels wide whose i-th video frame is frame ``frames[i]``.
     """
     F = run.n_frames
     truth = None if seq is None else ground_truth(seq, run.frames)
@@ -127,10 +130,7 @@ def report_data(
     else:
         per_joint = None
     step = max(1, math.ceil(F / max_frames_3d))
-    stills = []
-    if seq is not None:
-        for f, jpeg in overlay_stills(run, seq, n_stills, width=still_width, truth=truth):
-            stills.append({"frame": f, "src": "data:image/jpeg;base64," + base64.b64encode(jpeg).decode("ascii")})
+    overlay = None if seq is None else _overlay_video(run, seq, video_width, truth)
     return {
         "frames": run.frames.tolist(),
         "error_mm": None if error is None else _finite_list(error, 2),
@@ -145,8 +145,19 @@ def report_data(
         "joint_names": list(JOINT_NAMES),
         "fps": None if seq is None else float(seq.fps),
         "colours": {k: PALETTE.hex(k) for k in ("outline", "estimate", "truth")},
-        "stills": stills,
+        "overlay": overlay,
     }
+
+
+def _overlay_video(run: TrackedRun, seq: Sequence, width: int, truth: np.ndarray | None) -> dict | None:
+    """The mosaic of every frame as an H.264 ``data:`` URI with its frame numbers and rate (None: no frame)."""
+    with tempfile.TemporaryDirectory(prefix="markerless-report-") as tmp:
+        path = Path(tmp) / "mosaic.mp4"
+        frames = write_mosaic(path, run, seq, width=width, truth=truth)
+        if not frames:
+            return None
+        src = "data:video/mp4;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
+    return {"frames": frames, "fps": float(seq.fps), "src": src}
 
 
 def _summary_rows(run: TrackedRun, data: dict) -> list[tuple[str, str]]:
@@ -241,11 +252,14 @@ def render_report(run: TrackedRun, data: dict, title: str, sequence_label: str) 
         '<p class="note">No <code>metrics.json</code> in this run folder yet: run '
         "<code>markerless evaluate OUT SEQ</code> for the silhouette precision and recall.</p>")
     overlay = (
-        '<div class="player"><img id="overlay-img" alt="overlay frame"></div>'
+        '<div class="player"><video id="overlay-video" muted loop playsinline preload="auto"></video></div>'
+        '<p id="overlay-error" class="note" hidden>This browser cannot play the overlay video (H.264 in MP4): '
+        "open <code>OUT/overlay/mosaic.mp4</code>, written by <code>markerless report OUT SEQ --videos</code>, "
+        "in a video player.</p>"
         '<div class="controls"><button id="overlay-play" type="button">Play</button>'
         '<input id="overlay-slider" type="range" min="0" value="0" step="1">'
         '<span id="overlay-label" class="label"></span></div>'
-        if data["stills"] else
+        if data["overlay"] else
         '<p class="note">No overlay: the sequence folder was not found. Pass it to '
         "<code>markerless report OUT SEQ</code>.</p>")
     c = data["colours"]
@@ -276,8 +290,7 @@ def write_report(
     out_dir: str | Path,
     seq_dir: str | Path | None = None,
     *,
-    n_stills: int = 36,
-    still_width: int = 720,
+    video_width: int = 720,
 ) -> Path:
     """Write ``OUT/report.html`` for the run in ``out_dir``.
 
@@ -289,8 +302,9 @@ def write_report(
         The sequence folder, for the overlay frames and the ground truth
         (default: the one ``run.toml`` names; without it the report has no
         overlay and no ground truth).
-    n_stills, still_width:
-        Number and width in pixels of the overlay frames embedded in the page.
+    video_width:
+        Width in pixels of the overlay video embedded in the page (every frame of
+        the run, H.264, at the sequence's frame rate).
 
     Returns
     -------
@@ -300,7 +314,7 @@ def write_report(
     out_dir = Path(out_dir)
     run = load_run(out_dir)
     seq = run_sequence(run, seq_dir)
-    data = report_data(run, seq, n_stills=n_stills, still_width=still_width)
+    data = report_data(run, seq, video_width=video_width)
     if seq is not None:
         label = seq.name
     elif run.sequence_path is not None:
@@ -323,7 +337,7 @@ _TEMPLATE = """<!DOCTYPE html>
 <html lang="en">
 <head>
 <meta charset="utf-8">
-<meta http-equiv="Content-Security-Policy" content="default-src 'none'; img-src data:; style-src 'unsafe-inline'; script-src 'unsafe-inline'">
+<meta http-equiv="Content-Security-Policy" content="default-src 'none'; img-src data:; media-src data:; style-src 'unsafe-inline'; script-src 'unsafe-inline'">
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>@TITLE@</title>
 <style>@CSS@</style>
@@ -388,7 +402,7 @@ table.grid { width:auto; display:inline-table; margin-right:18px; vertical-align
 canvas { display:block; width:100%; background:#fbfcfd; border:1px solid var(--line); border-radius:4px; }
 canvas#skeleton { aspect-ratio:3/2; height:auto; cursor:grab; background:#11151c; }
 canvas.plot { height:160px; cursor:crosshair; }
-.player img { display:block; width:100%; border-radius:4px; background:#11151c; min-height:120px; }
+.player video { display:block; width:100%; border-radius:4px; background:#11151c; min-height:120px; }
 .controls { display:flex; align-items:center; gap:10px; margin:8px 0 4px; flex-wrap:wrap; font-size:13px; }
 .controls input[type=range] { flex:1; min-width:120px; }
 .controls button { min-width:64px; }
@@ -487,26 +501,36 @@ function linePlot(canvas, xs, ys, colour, empty) {
   return plot;
 }
 
-/* ---------- overlay animation ---------- */
+/* ---------- overlay video ---------- */
 function overlayPlayer() {
-  const stills = DATA.stills;
-  if (!stills.length) return;
-  const img = $("overlay-img"), slider = $("overlay-slider"), label = $("overlay-label"), button = $("overlay-play");
-  slider.max = String(stills.length - 1);
-  let i = 0, timer = null;
-  function show(k) {
-    i = (k + stills.length) % stills.length;
-    img.src = stills[i].src; slider.value = String(i);
-    label.textContent = "frame " + stills[i].frame + " (" + (i + 1) + "/" + stills.length + ")";
+  const info = DATA.overlay;
+  if (!info) return;
+  const video = $("overlay-video"), slider = $("overlay-slider"), label = $("overlay-label"), button = $("overlay-play");
+  const n = info.frames.length, fps = info.fps;
+  slider.max = String(n - 1);
+  // video frame i is shown from time i / fps to (i + 1) / fps
+  function update(t) {
+    const i = Math.min(n - 1, Math.max(0, Math.floor((t === undefined ? video.currentTime : t) * fps + 1e-3)));
+    slider.value = String(i);
+    label.textContent = "frame " + info.frames[i] + " (" + (i + 1) + "/" + n + ")";
   }
-  function setPlaying(on) {
-    if (timer !== null) { clearInterval(timer); timer = null; }
-    if (on) timer = setInterval(() => show(i + 1), 250);
-    button.textContent = on ? "Pause" : "Play";
-  }
-  button.addEventListener("click", () => setPlaying(timer === null));
-  slider.addEventListener("input", () => { setPlaying(false); show(Number(slider.value)); });
-  show(0);
+  // while playing: the label follows the frame on screen (its media time) where the browser says which it is
+  const perFrame = "requestVideoFrameCallback" in video;
+  function onFrame(now, meta) { update(meta.mediaTime); if (!video.paused) video.requestVideoFrameCallback(onFrame); }
+  function tick() { update(); if (!video.paused) requestAnimationFrame(tick); }
+  video.addEventListener("play", () => {
+    button.textContent = "Pause";
+    if (perFrame) video.requestVideoFrameCallback(onFrame); else requestAnimationFrame(tick);
+  });
+  video.addEventListener("pause", () => { button.textContent = "Play"; update(); });
+  video.addEventListener("seeked", () => update());
+  video.addEventListener("error", () => { $("overlay-error").hidden = false; button.disabled = slider.disabled = true; });
+  button.addEventListener("click", () => {
+    if (video.paused) video.play().catch(() => {}); else video.pause();
+  });
+  slider.addEventListener("input", () => { video.pause(); video.currentTime = (Number(slider.value) + 0.5) / fps; });
+  video.src = info.src;
+  update(0);
 }
 
 /* ---------- 3D skeleton viewer ---------- */

@@ -23,14 +23,19 @@ Usage::
     run = load_run("OUT")                       # track.npz, run.toml, metrics.json
     seq = open_sequence("SEQ")
     paths = write_overlays("OUT", seq, run)     # OUT/overlay/<cam>.mp4 + mosaic.mp4
+    frames = write_mosaic("mosaic.mp4", run, seq, width=720)   # every frame, one video
     stills = overlay_stills(run, seq, n=36)     # [(frame, JPEG bytes), ...]
 
 :func:`write_overlays` streams: images are read one frame at a time
 (:meth:`markerless.io.sequence.Sequence.frames`), the model's image geometry is
 computed for chunks of frames at once (vectorised over frames, parts and
-views), and every drawn frame goes straight to a :class:`cv2.VideoWriter`, so
-memory does not grow with the length of the recording. The mosaic tiles the V
-views on a grid of ⌈√V⌉ columns (2 × 2 for four cameras).
+views), and every drawn frame goes straight to the video encoder, so memory
+does not grow with the length of the recording. The mosaic tiles the V views
+on a grid of ⌈√V⌉ columns (2 × 2 for four cameras).
+
+The videos are H.264 (x264, yuv420p, index at the front), which browsers
+play, written by the ffmpeg that the ``imageio-ffmpeg`` wheel carries;
+OpenCV's wheels write only MPEG-4 Part 2 (``mp4v``), which they do not.
 
 Drawing is done with OpenCV's anti-aliased primitives at 4 bits of sub-pixel
 precision. Parts and joints behind a camera are left out.
@@ -66,6 +71,7 @@ __all__ = [
     "overlay_geometry",
     "overlay_stills",
     "tile_views",
+    "write_mosaic",
     "write_overlays",
 ]
 
@@ -421,26 +427,48 @@ def _video_name(camera: str) -> str:
     return f"{name}.mp4"
 
 
+VIDEO_CRF = 23
+"""x264's constant rate factor for the overlay videos (its default; lower is better and larger)."""
+
+
 class _Video:
-    """A cv2.VideoWriter opened on the first frame (when the size is known)."""
+    """An H.264 MP4 file written frame by frame, opened on the first frame (when the size is known).
+
+    The frames go to the ffmpeg executable that the ``imageio-ffmpeg`` wheel
+    carries (OpenCV's wheels cannot write H.264), encoded with x264 as
+    ``yuv420p`` and with the index at the front (``+faststart``): the form every
+    browser plays. yuv420p needs an even width and height, so an odd-sized
+    image gets its last column or row repeated.
+    """
 
     def __init__(self, path: Path, fps: float) -> None:
         self.path, self.fps, self.writer, self.size = path, fps, None, None
 
     def write(self, image: np.ndarray) -> None:
+        """Append one (H, W, 3) uint8 BGR frame (resized to the first frame's size if it differs)."""
         size = (image.shape[1], image.shape[0])
         if self.writer is None:
-            self.writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, size)
-            if not self.writer.isOpened():
-                raise OSError(f"{self.path}: cannot open a video writer (mp4v codec unavailable?)")
+            import imageio_ffmpeg
+
             self.size = size
+            even = (size[0] + size[0] % 2, size[1] + size[1] % 2)
+            self.writer = imageio_ffmpeg.write_frames(
+                str(self.path), even, fps=self.fps, codec="libx264", pix_fmt_in="bgr24", pix_fmt_out="yuv420p",
+                quality=None, macro_block_size=1, ffmpeg_log_level="error",
+                output_params=["-crf", str(VIDEO_CRF), "-movflags", "+faststart"])
+            self.writer.send(None)  # starts ffmpeg
         if size != self.size:
             image = cv2.resize(image, self.size, interpolation=cv2.INTER_AREA)
-        self.writer.write(image)
+        W, H = self.size
+        if W % 2 or H % 2:
+            image = cv2.copyMakeBorder(image, 0, H % 2, 0, W % 2, cv2.BORDER_REPLICATE)
+        self.writer.send(np.ascontiguousarray(image, dtype=np.uint8))
 
     def close(self) -> None:
+        """Finish the file (waits for ffmpeg)."""
         if self.writer is not None:
-            self.writer.release()
+            self.writer.close()
+            self.writer = None
 
 
 def write_overlays(
@@ -504,6 +532,49 @@ def write_overlays(
         for video in videos.values():
             video.close()
     return paths
+
+
+def write_mosaic(
+    path: str | Path,
+    run: TrackedRun,
+    seq: Sequence,
+    *,
+    width: int | None = 720,
+    fps: float | None = None,
+    truth: np.ndarray | None = None,
+    palette: Palette = PALETTE,
+) -> list[int]:
+    """Write the overlay mosaic of every frame of the run as one H.264 video (for the HTML report).
+
+    Parameters
+    ----------
+    path:
+        The ``.mp4`` file to write.
+    run, seq:
+        The run and its sequence.
+    width:
+        Width of the mosaic in pixels (None: full size).
+    fps:
+        Frame rate (default: the sequence's, so that the video plays in real time).
+    truth : (F, J, 3), optional
+        Ground truth aligned with ``run.frames`` (default: read from the sequence).
+
+    Returns
+    -------
+    list of int
+        The frame numbers in the video, in order: all of the run's, or fewer if
+        a video of the sequence ends early.
+    """
+    truth = ground_truth(seq, run.frames) if truth is None else truth
+    video = _Video(Path(path), float(fps or seq.fps))
+    frames = []
+    try:
+        for f, images in iter_overlays(run, seq, truth=truth, palette=palette):
+            video.write(tile_views(images, width=width))
+            frames.append(f)
+    finally:
+        video.close()
+    return frames
 
 
 def overlay_stills(
