@@ -311,3 +311,102 @@ def test_a_failed_overwrite_keeps_the_old_sequence(tmp_path: Path) -> None:
         import_humaneva(src, tmp_path / "seq", overwrite=True)
     assert {p: p.read_bytes() for p in (tmp_path / "seq").rglob("*") if p.is_file()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["S1", "seq"]
+
+
+# --------------------------------------------------------------------------- HumanEva's mocap poses (.mat)
+
+
+def _poses_3d(n: int, joints: int = 15, seed: int = 0) -> np.ndarray:
+    """poses_3d as ConvertHumanEva.m saves it: (F, 15 or 20, 3) mm, its own joint order."""
+    return np.random.default_rng(seed).normal(0.0, 300.0, (n, joints, 3)) + [0.0, 0.0, 1000.0]
+
+
+def test_humaneva_poses_become_groundtruth(tmp_path: Path) -> None:
+    from scipy.io import savemat
+
+    from markerless.io.humaneva import HUMANEVA_15, read_humaneva_poses
+    from markerless.io.joints_csv import read_joints_csv
+    from markerless.joints import JOINT_NAMES
+
+    poses = _poses_3d(6)
+    poses[2] = np.nan  # a damaged mocap frame
+    savemat(tmp_path / "Walking_1.mat", {"poses_3d": poses, "poses_2d": np.zeros((3, 6, 15, 2))})
+    read = read_humaneva_poses(tmp_path / "Walking_1.mat")
+    for name in ("pelvis", "neck", "head", "l_wrist", "r_ankle"):  # ExtractPose15: thorax is row 2, head row 15
+        np.testing.assert_array_equal(read[:, JOINT_NAMES.index(name)], poses[:, HUMANEVA_15.index(name)])
+    assert HUMANEVA_15.index("neck") == 1 and HUMANEVA_15.index("head") == 14
+    src = make_humaneva(tmp_path / "S1", masks=False)  # 5 frames
+    seq = import_humaneva(src, tmp_path / "seq", groundtruth=tmp_path / "Walking_1.mat", groundtruth_start=1)
+    frames, truth = read_joints_csv(tmp_path / "seq" / "groundtruth.csv")
+    assert frames.tolist() == [1, 2, 4]  # rows 0, 1, 3 at frames 1, 2, 4; row 2 damaged; rows 4, 5 past the end
+    np.testing.assert_allclose(truth, read[[0, 1, 3]], atol=1e-6)
+    assert seq.groundtruth_path is not None
+
+
+def test_twenty_joint_poses_are_averaged_as_the_toolbox_does(tmp_path: Path) -> None:
+    from scipy.io import savemat
+
+    from markerless.io.humaneva import read_humaneva_poses
+    from markerless.joints import JOINT_NAMES
+
+    poses = _poses_3d(2, joints=20)
+    savemat(tmp_path / "Box_1.mat", {"poses_3d": poses})
+    read = read_humaneva_poses(tmp_path / "Box_1.mat")
+    np.testing.assert_allclose(read[:, JOINT_NAMES.index("neck")], (poses[:, 1] + poses[:, 2]) / 2)  # torso/head proximal
+    np.testing.assert_allclose(read[:, JOINT_NAMES.index("l_elbow")], (poses[:, 4] + poses[:, 5]) / 2)
+    np.testing.assert_allclose(read[:, JOINT_NAMES.index("r_knee")], (poses[:, 16] + poses[:, 17]) / 2)
+    np.testing.assert_array_equal(read[:, JOINT_NAMES.index("head")], poses[:, 19])
+
+
+def test_humaneva_pose_errors(tmp_path: Path) -> None:
+    from scipy.io import savemat
+
+    from markerless.io.humaneva import read_humaneva_poses
+
+    src = make_humaneva(tmp_path / "S1", masks=False)
+    savemat(tmp_path / "ok.mat", {"poses_3d": _poses_3d(3)})
+    with pytest.raises(InputError, match="groundtruth_start") as info:
+        import_humaneva(src, tmp_path / "a", groundtruth=tmp_path / "ok.mat")
+    assert info.value.field == "groundtruth_start"
+    with pytest.raises(InputError, match="no undamaged row of its 3"):
+        import_humaneva(src, tmp_path / "a", groundtruth=tmp_path / "ok.mat", groundtruth_start=5)
+    write_joints_csv(tmp_path / "gt.csv", _poses_3d(1)[0], [0])
+    with pytest.raises(InputError, match="only for HumanEva poses"):
+        import_humaneva(src, tmp_path / "a", groundtruth=tmp_path / "gt.csv", groundtruth_start=0)
+    savemat(tmp_path / "other.mat", {"Markers": np.zeros((3, 40, 3))})  # a raw Mocap_Data file: markers, not joints
+    with pytest.raises(InputError, match="no poses_3d array") as info:
+        read_humaneva_poses(tmp_path / "other.mat")
+    assert info.value.field == "poses_3d"
+    savemat(tmp_path / "flat.mat", {"poses_3d": np.zeros((3, 45))})
+    with pytest.raises(InputError, match=r"\(F, 15, 3\) or \(F, 20, 3\), got \(3, 45\)"):
+        read_humaneva_poses(tmp_path / "flat.mat")
+    header = b"MATLAB 7.3 MAT-file, HDF5 schema 1.00 .".ljust(116) + b" " * 8 + (0x0200).to_bytes(2, "little") + b"IM"
+    (tmp_path / "v73.mat").write_bytes(header + bytes(400))  # Matlab's save -v7.3 header (an HDF5 file follows)
+    with pytest.raises(InputError, match="v7.3"):
+        read_humaneva_poses(tmp_path / "v73.mat")
+    (tmp_path / "text.mat").write_text("not a mat file")
+    with pytest.raises(InputError, match="not a MATLAB .mat file"):
+        read_humaneva_poses(tmp_path / "text.mat")
+    assert not (tmp_path / "a").exists()
+
+
+def test_import_command_takes_bodytrack_folders_and_humaneva_poses(tmp_path: Path) -> None:
+    from scipy.io import savemat
+    from typer.testing import CliRunner
+
+    from markerless.cli import app
+    from test_bodytrack import make_bodytrack
+
+    runner = CliRunner()
+    result = runner.invoke(app, ["import-humaneva", str(make_bodytrack(tmp_path / "B", n_frames=2)),
+                                 "--out", str(tmp_path / "b")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "b" / "init_joints.csv").is_file() and (tmp_path / "b" / "masks" / "C4").is_dir()
+    savemat(tmp_path / "Walking_1.mat", {"poses_3d": _poses_3d(3)})
+    args = ["import-humaneva", str(make_humaneva(tmp_path / "S1", masks=False)), "--out", str(tmp_path / "h"),
+            "--groundtruth", str(tmp_path / "Walking_1.mat")]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2 and "--groundtruth-start" in result.output
+    result = runner.invoke(app, [*args, "--groundtruth-start", "0"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "h" / "groundtruth.csv").read_text().count("\n") == 4  # header and frames 0-2

@@ -549,8 +549,8 @@ class ImportMode(str, Enum):
 
 @app.command("import-humaneva")
 def import_humaneva_command(
-    src: Path = typer.Argument(..., help="A HumanEva-style folder (videos or image folders, .cal files, masks).",
-                               file_okay=False),
+    src: Path = typer.Argument(..., help="A HumanEva-style or PARSEC bodytrack folder (.cal files, videos or "
+                                         "image folders, masks).", file_okay=False),
     out: Path = typer.Option(..., "--out", help="The sequence folder to write.", file_okay=False),
     trial: str | None = typer.Option(None, "--trial", help="Trial name, e.g. Walking_1 (default: the only one)."),
     cameras: str | None = typer.Option(None, "--cameras", help="Cameras to import, e.g. C1,C2 (default: all)."),
@@ -559,7 +559,10 @@ def import_humaneva_command(
     mode: ImportMode = typer.Option(ImportMode.copy, "--mode", help="copy or link videos, or extract frames."),
     name: str | None = typer.Option(None, "--name", help="Sequence name (default: the trial's)."),
     init_joints: Path | None = typer.Option(None, "--init-joints", dir_okay=False, help="init_joints.csv to include."),
-    groundtruth: Path | None = typer.Option(None, "--groundtruth", dir_okay=False, help="groundtruth.csv to include."),
+    groundtruth: Path | None = typer.Option(None, "--groundtruth", dir_okay=False,
+                                            help="groundtruth.csv to include, or HumanEva poses (.mat) to convert."),
+    groundtruth_start: int | None = typer.Option(None, "--groundtruth-start",
+                                                 help="Sequence frame of the .mat ground truth's first row."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing sequence folder."),
 ) -> None:
     """Convert HumanEva / PARSEC-style data (Spica .cal calibrations) into a sequence folder."""
@@ -568,7 +571,7 @@ def import_humaneva_command(
     with user_errors():
         import_humaneva(src, out, trial=trial, cameras=_comma_list(cameras) or None, fps=fps, frames=frames,
                         mode=mode.value, name=name, init_joints=init_joints, groundtruth=groundtruth,
-                        overwrite=overwrite)
+                        groundtruth_start=groundtruth_start, overwrite=overwrite)
     console.print(f"wrote [bold]{escape(str(out))}[/]", highlight=False)
 
 

@@ -54,6 +54,28 @@ the per-pixel median of the first frames of the background video. The result
 is opened with :func:`markerless.io.sequence.open_sequence`, so whatever the
 tracker would refuse is refused here, at import time.
 
+PARSEC bodytrack's own layout (``CALIB/Camera<k>.cal``, ``CAM<k>/``,
+``FG<k>/``, ``InitialPose.txt``; :mod:`markerless.io.bodytrack`) is
+recognised by its ``CALIB/`` folder. Camera k is then named ``C<k>``, its
+frames are ``CAM<k>/image0000.bmp, image0001.bmp, ...`` (checked to be
+numbered without gaps), its masks ``FG<k>/`` with any non-zero pixel the
+person (as bodytrack reads them), and ``InitialPose.txt`` with
+``BodyShapeParameters.txt`` becomes ``init_joints.csv`` at frame 0.
+
+Ground truth from HumanEva's motion capture
+--------------------------------------------
+HumanEva's ``Mocap_Data/`` holds Vicon marker trajectories (``.c3d``, and the
+same as ``.mat``); the 15 joints are computed from them by HumanEva's Matlab
+toolbox (the subject's ``.mp`` limb parameters, ``sync_stream`` and
+``cur_frame(..., 'body_pose')``), which this module does not re-implement. It
+reads what that toolbox gives, in the form the common Python loaders read:
+the ``poses_3d`` array (F, 15, 3) mm — or (F, 20, 3) — that VideoPose3D's
+``data/tools/ConvertHumanEva.m`` saves per subject and action (``Walking_1.mat``),
+NaN rows where the mocap is damaged (:func:`read_humaneva_poses`). Its first
+row is a frame of HumanEva's synchronised numbering, so ``groundtruth_start``
+(the sequence frame of that row) must be given; the damaged rows are left out
+of ``groundtruth.csv``.
+
 References
 ----------
 - L. Sigal, A. O. Balan and M. J. Black, "HumanEva: synchronized video and
@@ -64,6 +86,8 @@ References
   (bodytrack; ``CameraModel.cpp`` by J.-Y. Bouguet and S. Ettinger).
 - J.-Y. Bouguet, *Camera Calibration Toolbox for Matlab*, Caltech, 2004
   (``fc, cc, alpha_c, kc``; the pixel convention).
+- D. Pavllo et al., VideoPose3D, ``data/tools/ConvertHumanEva.m`` and
+  ``data/prepare_data_humaneva.py`` (the ``poses_3d`` files and their joints).
 """
 
 from __future__ import annotations
@@ -83,6 +107,7 @@ import numpy as np
 
 from markerless.cameras import Camera, Rig, save_calibration
 from markerless.errors import InputError
+from markerless.joints import JOINT_NAMES
 
 if TYPE_CHECKING:
     from markerless.io.sequence import Sequence as SequenceFolder
@@ -96,6 +121,7 @@ __all__ = [
     "nearest_rotation",
     "parse_cal",
     "read_cal",
+    "read_humaneva_poses",
 ]
 
 CAL_FIELDS: tuple[str, ...] = (
@@ -270,6 +296,9 @@ class CameraSource:
         A folder of masks, or None.
     background:
         A video or an image folder of the empty scene, or None.
+    masks_nonzero:
+        Any non-zero mask pixel is the person (PARSEC bodytrack's ``FG<k>``
+        maps); otherwise above 127, or above 0 for a 0/1 mask.
     """
 
     name: str
@@ -277,6 +306,7 @@ class CameraSource:
     frames: Path
     masks: Path | None = None
     background: Path | None = None
+    masks_nonzero: bool = False
 
 
 def _natural_key(path: Path) -> list:
@@ -319,6 +349,62 @@ def _first_dir(src: Path, names: Iterable[str]) -> Path | None:
     return next((src / n for n in names if (src / n).is_dir()), None)
 
 
+def _chosen(cals: dict[str, Path], cameras: Sequence[str] | None, cal_dir: Path) -> list[str]:
+    """The cameras to import: ``cameras`` (each must have a .cal file), else all, in natural order."""
+    names = list(cameras) if cameras else sorted(cals, key=lambda s: _natural_key(Path(s)))
+    missing = [c for c in names if c not in cals]
+    if missing:
+        raise InputError(f"no .cal file for cameras {missing}; found {sorted(cals)}", path=cal_dir, field="cameras")
+    return names
+
+
+_BODYTRACK_CAL = re.compile(r"Camera(\d+)\.cal")
+_BODYTRACK_FRAME = re.compile(r"image(\d{4,})\.bmp", re.IGNORECASE)
+
+
+def _numbered_frames(folder: Path, camera: str) -> None:
+    """bodytrack's frames are ``image0000.bmp, image0001.bmp, ...``: refuse a gap or another name."""
+    files = _images(folder)
+    if not files:
+        raise InputError("holds no images (expected image0000.bmp, image0001.bmp, ...)", path=folder, camera=camera)
+    for f, path in enumerate(files):
+        m = _BODYTRACK_FRAME.fullmatch(path.name)
+        if m is None:
+            raise InputError(f"{path.name} is not named like bodytrack's frames (image0000.bmp, ...)",
+                             path=folder, camera=camera)
+        if int(m.group(1)) != f:
+            raise InputError(f"frame files must be image0000.bmp, image0001.bmp, ... without gaps; frame {f} "
+                             f"(image{f:04d}.bmp) is missing", path=folder, camera=camera, frame=f)
+
+
+def _bodytrack_sources(src: Path, cameras: Sequence[str] | None) -> list[CameraSource]:
+    """The cameras of a PARSEC bodytrack folder: ``CALIB/Camera<k>.cal``, ``CAM<k>/``, ``FG<k>/`` -> ``C<k>``."""
+    cal_dir = src / "CALIB"
+    cals = {}
+    for path in sorted(cal_dir.iterdir()):
+        m = _BODYTRACK_CAL.fullmatch(path.name)
+        if m and path.is_file():
+            cals[f"C{int(m.group(1))}"] = path
+    if not cals:
+        raise InputError("no Camera<k>.cal files (PARSEC bodytrack's layout: CALIB/Camera1.cal, ...)", path=cal_dir)
+    names = _chosen(cals, cameras, cal_dir)
+    has_masks = {c: (src / f"FG{c[1:]}").is_dir() for c in cals}
+    sources = []
+    for cam in names:
+        k = cam[1:]
+        frames = src / f"CAM{k}"
+        if not frames.is_dir():
+            raise InputError(f"no CAM{k}/ image folder for {cals[cam].name}", path=src, camera=cam)
+        _numbered_frames(frames, cam)
+        masks = src / f"FG{k}" if has_masks[cam] else None
+        if masks is None and any(has_masks.values()):
+            raise InputError(f"no FG{k}/ foreground folder; give every camera masks, or none", path=src, camera=cam)
+        if masks is not None:
+            _numbered_frames(masks, cam)
+        sources.append(CameraSource(cam, cals[cam], frames, masks, None, masks_nonzero=True))
+    return sources
+
+
 def find_camera_sources(
     src: str | Path,
     *,
@@ -350,14 +436,14 @@ def find_camera_sources(
     src = Path(src)
     if not src.is_dir():
         raise InputError("folder not found", path=src)
+    if (src / "CALIB").is_dir():
+        return _bodytrack_sources(src, cameras)
     cal_dir = _first_dir(src, ("Calibration_Data", "calibration_data", "Calibration", "calibration")) or src
     cals = {p.stem: p for p in sorted(cal_dir.glob("*.cal")) if p.is_file()}
     if not cals:
-        raise InputError("no .cal camera files (looked in Calibration_Data/ and the folder itself)", path=cal_dir)
-    names = list(cameras) if cameras else sorted(cals, key=lambda s: _natural_key(Path(s)))
-    missing = [c for c in names if c not in cals]
-    if missing:
-        raise InputError(f"no .cal file for cameras {missing}; found {sorted(cals)}", path=cal_dir, field="cameras")
+        raise InputError("no .cal camera files (looked in Calibration_Data/, CALIB/ and the folder itself)",
+                         path=cal_dir)
+    names = _chosen(cals, cameras, cal_dir)
     frames_dir = _first_dir(src, ("Image_Data", "image_data", "Images", "images", "Video", "video")) or src
     mask_dir = _first_dir(src, ("Masks", "masks", "Foreground", "foreground"))
     back_dir = _first_dir(src, ("Background", "background", "Backgrounds"))
@@ -431,9 +517,9 @@ def _write(path: Path, image: np.ndarray) -> None:
         raise OSError(f"{path}: could not write the image")
 
 
-def _mask(image: np.ndarray) -> np.ndarray:
-    """A grey mask (H, W) as 0/255 uint8: > 127 is the person, or > 0 when the mask is 0/1."""
-    threshold = 0 if image.max() <= 1 else 127
+def _mask(image: np.ndarray, nonzero: bool = False) -> np.ndarray:
+    """A grey mask (H, W) as 0/255 uint8: > 127 is the person, or > 0 when the mask is 0/1 or ``nonzero``."""
+    threshold = 0 if nonzero or image.max() <= 1 else 127
     return np.where(image > threshold, 255, 0).astype(np.uint8)
 
 
@@ -462,6 +548,83 @@ def _plate(source: Path, camera: str, size: tuple[int, int], n: int = 9) -> np.n
     for image in frames:
         _check_size(image, size, source, camera, None)
     return np.median(np.stack(frames), axis=0).round().astype(np.uint8)
+
+
+# --------------------------------------------------------------------------- HumanEva's mocap poses
+
+HUMANEVA_15: tuple[str, ...] = (
+    "pelvis", "neck", "l_shoulder", "l_elbow", "l_wrist", "r_shoulder", "r_elbow", "r_wrist",
+    "l_hip", "l_knee", "l_ankle", "r_hip", "r_knee", "r_ankle", "head",
+)
+"""The rows of ``poses_3d`` (F, 15, 3) (ConvertHumanEva.m's ``ExtractPose15``) in this project's names.
+
+Its joints are HumanEva's virtual markers as the toolbox's error measure
+(``@body_pose/error.m``) takes them: pelvis = torsoDistal, "thorax" = the mean
+of torsoProximal and headProximal (this project's ``neck``, DESIGN.md §3),
+elbows and knees the means of the two limbs' ends, head = headDistal.
+"""
+
+_HUMANEVA_20_TO_15 = ((0,), (1, 2), (3,), (4, 5), (6,), (7,), (8, 9), (10,), (11,), (12, 13), (14,), (15,),
+                      (16, 17), (18,), (19,))
+"""ExtractPose20's rows averaged into ExtractPose15's: torsoProximal and headProximal, each limb's two ends."""
+
+
+def read_humaneva_poses(path: str | Path) -> np.ndarray:
+    """HumanEva ground truth as ``ConvertHumanEva.m`` saves it: ``poses_3d`` of a ``.mat`` file.
+
+    Parameters
+    ----------
+    path:
+        A MATLAB file (v5/v7, as Matlab's ``save`` writes by default) with a
+        ``poses_3d`` array (F, 15, 3) or (F, 20, 3), mm, HumanEva's world frame.
+
+    Returns
+    -------
+    (F, J, 3)
+        The joints in :data:`markerless.joints.JOINT_NAMES` order, mm; NaN
+        rows where the mocap is damaged.
+
+    Raises
+    ------
+    InputError
+        Not a MATLAB file, a v7.3 (HDF5) file, no ``poses_3d``, or a wrong shape.
+    """
+    from scipy.io import loadmat
+    from scipy.io.matlab import MatReadError
+
+    path = Path(path)
+    try:
+        content = loadmat(path, variable_names=["poses_3d"])
+    except NotImplementedError:
+        raise InputError("a MATLAB v7.3 (HDF5) file; save it with save(..., '-v7')", path=path) from None
+    except (MatReadError, OSError, ValueError, TypeError) as exc:
+        raise InputError(f"not a MATLAB .mat file ({exc})", path=path) from None
+    if "poses_3d" not in content:
+        raise InputError("no poses_3d array (the ground truth of ConvertHumanEva.m)", path=path, field="poses_3d")
+    poses = np.asarray(content["poses_3d"], dtype=float)
+    if poses.ndim != 3 or poses.shape[1:] not in ((15, 3), (20, 3)):
+        raise InputError(f"poses_3d must be (F, 15, 3) or (F, 20, 3), got {poses.shape}", path=path,
+                         field="poses_3d")
+    if poses.shape[1] == 20:
+        poses = np.stack([poses[:, list(rows)].mean(axis=1) for rows in _HUMANEVA_20_TO_15], axis=1)
+    order = [HUMANEVA_15.index(name) for name in JOINT_NAMES]
+    out = poses[:, order]
+    out[~np.isfinite(out).all(axis=(1, 2))] = np.nan  # a damaged frame is damaged in every joint
+    return out
+
+
+def _groundtruth_rows(path: Path, start: int | None, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """(frames (G,), joints (G, J, 3)) of a poses_3d file placed at sequence frame ``start``, in [0, n_frames)."""
+    if start is None:
+        raise InputError("HumanEva poses need groundtruth_start (--groundtruth-start): the sequence frame of the "
+                         "file's first row", path=path, field="groundtruth_start")
+    poses = read_humaneva_poses(path)
+    frames = start + np.arange(len(poses))
+    keep = (frames >= 0) & (frames < n_frames) & np.isfinite(poses).all(axis=(1, 2))
+    if not keep.any():
+        raise InputError(f"no undamaged row of its {len(poses)} falls on the sequence's frames 0-{n_frames - 1} "
+                         f"with groundtruth_start = {start}", path=path, field="groundtruth_start")
+    return frames[keep], poses[keep]
 
 
 # --------------------------------------------------------------------------- the importer
@@ -525,13 +688,13 @@ def _extract_video(video: Path, n: int, out: Path, size: tuple[int, int], image_
         _write(out / f"{f:06d}.{image_format}", image)
 
 
-def _write_masks(files: Sequence[Path], out: Path, size: tuple[int, int], camera: str) -> None:
+def _write_masks(files: Sequence[Path], out: Path, size: tuple[int, int], camera: str, nonzero: bool) -> None:
     """Masks as 0/255 PNG ``out/000000.png, ...`` (see :func:`_mask`)."""
     out.mkdir(parents=True)
     for f, path in enumerate(files):
         mask = _read(path, cv2.IMREAD_GRAYSCALE, camera, f)
         _check_size(mask, size, path, camera, f)
-        _write(out / f"{f:06d}.png", _mask(mask))
+        _write(out / f"{f:06d}.png", _mask(mask, nonzero))
 
 
 _OWNED = ("images", "video", "masks", "background", "calibration.toml", "sequence.toml",
@@ -567,6 +730,7 @@ def import_humaneva(
     name: str | None = None,
     init_joints: str | Path | None = None,
     groundtruth: str | Path | None = None,
+    groundtruth_start: int | None = None,
     image_format: str = "png",
     overwrite: bool = False,
 ) -> SequenceFolder:
@@ -598,7 +762,14 @@ def import_humaneva(
     name:
         The sequence's name (default: ``trial``, else ``dst``'s name).
     init_joints, groundtruth:
-        Joint CSV files (DESIGN.md §4) to copy in, checked first.
+        Joint CSV files (DESIGN.md §4) to copy in, checked first. Without
+        ``init_joints``, a PARSEC bodytrack folder's ``InitialPose.txt`` (with
+        ``BodyShapeParameters.txt``) gives the joints at frame 0. ``groundtruth``
+        may also be HumanEva poses, a ``.mat`` file with ``poses_3d``
+        (:func:`read_humaneva_poses`), written out as ``groundtruth.csv``.
+    groundtruth_start:
+        The sequence frame of a ``.mat`` ground truth's first row (required
+        with one, refused with a CSV).
     image_format:
         ``"png"`` or ``"jpg"`` for extracted video frames and converted images.
     overwrite:
@@ -615,7 +786,7 @@ def import_humaneva(
         Anything missing or inconsistent; the message names the file, camera,
         frame and field.
     """
-    from markerless.io.joints_csv import read_joints_csv
+    from markerless.io.joints_csv import read_joints_csv, write_joints_csv
     from markerless.io.sequence import open_sequence
 
     src, dst = Path(src), Path(dst)
@@ -630,13 +801,26 @@ def import_humaneva(
     if not overwrite and any((dst / d).exists() for d in _OWNED[:5]):
         raise InputError("already holds a sequence; pass overwrite=True (--overwrite) to replace it",
                          path=dst, field="dst")
-    for csv_path in (init_joints, groundtruth):
+    mat = groundtruth is not None and Path(groundtruth).suffix.lower() == ".mat"
+    truth_csv = None if mat else groundtruth
+    if groundtruth_start is not None and (isinstance(groundtruth_start, bool) or not isinstance(groundtruth_start, int)
+                                          or not mat):
+        raise InputError("must be an integer, and is only for HumanEva poses (a .mat ground truth), got "
+                         f"{groundtruth_start!r}", field="groundtruth_start")
+    for csv_path in (init_joints, truth_csv):
         if csv_path is not None:
             read_joints_csv(csv_path)
     sources = find_camera_sources(src, trial=trial, cameras=cameras)
     counts, sizes, files = _survey(sources)
     kept = [s.name for s in sources if not s.frames.is_dir() and mode != "extract"]
     n_frames, stored = _frame_plan(counts, kept, frames, src)
+    truth = _groundtruth_rows(Path(groundtruth), groundtruth_start, n_frames) if mat else None  # (frames, joints)
+    initial = None
+    if init_joints is None and (src / "CALIB").is_dir() and (src / "InitialPose.txt").is_file():
+        from markerless.io.bodytrack import bodytrack_joints, read_body_shape, read_pose
+
+        initial = bodytrack_joints(read_pose(src / "InitialPose.txt"),
+                                   read_body_shape(src / "BodyShapeParameters.txt").lengths)
     rig = Rig(tuple(read_cal(s.calibration, sizes[s.name], s.name) for s in sources))
     masks = {}
     for s in sources:
@@ -658,16 +842,21 @@ def import_humaneva(
             else:
                 _extract_video(s.frames, n_frames, tmp / "images" / s.name, sizes[s.name], image_format, s.name)
             if s.masks is not None:
-                _write_masks(masks[s.name], tmp / "masks" / s.name, sizes[s.name], s.name)
+                _write_masks(masks[s.name], tmp / "masks" / s.name, sizes[s.name], s.name, s.masks_nonzero)
             if s.background is not None:
                 (tmp / "background").mkdir(exist_ok=True)
                 _write(tmp / "background" / f"{s.name}.png", _plate(s.background, s.name, sizes[s.name]))
         save_calibration(rig, tmp / "calibration.toml")
         (tmp / "sequence.toml").write_text(f"[sequence]\nname = {_toml_string(name or trial or dst.name)}\n"
                                           f"fps = {float(fps)!r}\nframes = {n_frames}\n", encoding="utf-8")
-        for csv_path, target in ((init_joints, "init_joints.csv"), (groundtruth, "groundtruth.csv")):
+        for csv_path, target in ((init_joints, "init_joints.csv"), (truth_csv, "groundtruth.csv")):
             if csv_path is not None:
                 shutil.copyfile(csv_path, tmp / target)
+        if truth is not None:
+            truth_frames, truth_joints = truth
+            write_joints_csv(tmp / "groundtruth.csv", truth_joints, truth_frames)
+        if initial is not None:
+            write_joints_csv(tmp / "init_joints.csv", initial, [0])
         _install(tmp, dst, overwrite)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
