@@ -16,10 +16,12 @@ harder and differently each time.
 from __future__ import annotations
 
 import copy
+import importlib.util
 import math
 import os
 import re
 import signal
+import sys
 import tomllib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -316,6 +318,48 @@ def test_read_cal_bytes(scratch: Path, data: bytes) -> None:
 def test_parse_cal_numbers(values: list[float]) -> None:
     """22 arbitrary finite numbers: a camera, or an InputError (never a numpy or OpenCV error)."""
     parses_or_input_error(lambda: parse_cal(" ".join(map(repr, values)), "C1", (640, 480)))
+
+
+# --------------------------------------------------------------------------- PARSEC bodytrack's text files
+
+
+BODYTRACK_TEXT = ("60 50 1 0.9\n" * 10 + "500 100 430 420 0 100 430 420 0 180 290 260 0 180 290 260 0 250\n")
+"""BodyShapeParameters.txt (58 numbers); its first 31 are also read as an InitialPose.txt."""
+
+
+@FUZZ
+@given(data=byte_inputs(BODYTRACK_TEXT))
+def test_read_bodytrack_files(scratch: Path, data: bytes) -> None:
+    from markerless.io.bodytrack import read_body_shape, read_pose
+
+    path = scratch / "fuzz.txt"
+    path.write_bytes(data)
+    parses_or_input_error(lambda: (read_body_shape(path), read_pose(path)))
+
+
+@pytest.fixture(scope="module")
+def blender_script():
+    """scripts/blender_import.py as a module (it needs Blender only in its main)."""
+    spec = importlib.util.spec_from_file_location("blender_import", Path(__file__).parents[1] / "scripts"
+                                                  / "blender_import.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    try:
+        spec.loader.exec_module(module)
+        yield module
+    finally:
+        del sys.modules[spec.name]
+
+
+@FUZZ
+@given(text=text_inputs(BVH))
+def test_blender_script_header(blender_script, text: str) -> None:
+    """The script's BVH header reader: a header, or a ValueError naming the line."""
+    with time_limit(HANG_S), np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
+        try:
+            blender_script.parse_header(text)
+        except ValueError as exc:
+            assert str(exc).startswith(("line ", "no ")), exc
 
 
 # --------------------------------------------------------------------------- run.toml and batch manifests

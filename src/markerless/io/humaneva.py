@@ -819,8 +819,12 @@ def import_humaneva(
     if init_joints is None and (src / "CALIB").is_dir() and (src / "InitialPose.txt").is_file():
         from markerless.io.bodytrack import bodytrack_joints, read_body_shape, read_pose
 
-        initial = bodytrack_joints(read_pose(src / "InitialPose.txt"),
-                                   read_body_shape(src / "BodyShapeParameters.txt").lengths)
+        pose, shape = read_pose(src / "InitialPose.txt"), read_body_shape(src / "BodyShapeParameters.txt")
+        with np.errstate(over="ignore", invalid="ignore"):
+            initial = bodytrack_joints(pose, shape.lengths)
+        if not np.isfinite(initial).all():
+            raise InputError("the pose and BodyShapeParameters.txt give joints beyond floating point",
+                             path=src / "InitialPose.txt")
     rig = Rig(tuple(read_cal(s.calibration, sizes[s.name], s.name) for s in sources))
     masks = {}
     for s in sources:
