@@ -176,6 +176,11 @@ def test_bad_pose_and_shape_files(tmp_path):
     (src / "InitialPose.txt").write_text(" ".join(["0"] * 30 + ["x1"]))
     with pytest.raises(InputError, match="number 31 of the pose .* 'x1'"):
         read_pose(src / "InitialPose.txt")
+    (src / "InitialPose.txt").write_text(" ".join(map(str, POSE)))
+    (src / "BodyShapeParameters.txt").write_text(" ".join(["1"] * 40 + ["1e308"] * 18))
+    with pytest.raises(InputError, match="beyond floating point"):
+        import_humaneva(src, tmp_path / "seq")
+    assert not (tmp_path / "seq").exists()
     (src / "BodyShapeParameters.txt").write_text(" ".join(["1"] * 57 + ["-5"]))
     with pytest.raises(InputError, match="length 17 is negative"):
         read_body_shape(src / "BodyShapeParameters.txt")
