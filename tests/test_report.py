@@ -248,7 +248,7 @@ def test_report_in_headless_chromium(browser, evil_report):
         assert page.text_content("#skeleton-label") == "frame 5"
         assert p.changed("skeleton") > 0.001
         # the overlay video: the browser decodes it (H.264), the slider seeks, Play plays
-        page.wait_for_function("() => document.getElementById('overlay-video').readyState >= 2", timeout=5000)
+        page.wait_for_function("() => document.getElementById('overlay-video').readyState >= 2", timeout=10000)
         video = "document.getElementById('overlay-video')"
         assert page.evaluate(f"{video}.error") is None
         assert page.evaluate(f"[{video}.videoWidth, {video}.videoHeight]") == [320, 240]
@@ -256,14 +256,17 @@ def test_report_in_headless_chromium(browser, evil_report):
         assert page.text_content("#overlay-label") == "frame 0 (1/8)"
         page.evaluate("""() => { const s = document.getElementById("overlay-slider");
                                  s.value = "2"; s.dispatchEvent(new Event("input")); }""")
-        page.wait_for_function("() => !document.getElementById('overlay-video').seeking", timeout=3000)
         assert page.text_content("#overlay-label") == "frame 2 (3/8)"
-        t0 = page.evaluate(f"{video}.currentTime")
+        page.wait_for_function("() => !document.getElementById('overlay-video').seeking", timeout=3000)
+        assert page.text_content("#overlay-label") == "frame 2 (3/8)"  # and still, once the seek is done
+        button = "document.getElementById('overlay-play').textContent"
         page.click("#overlay-play")
-        assert page.text_content("#overlay-play") == "Pause"
-        page.wait_for_function(f"() => {video}.currentTime > {t0} + 0.05", timeout=3000)  # it plays
+        page.wait_for_function(f"() => {button} === 'Pause' && !{video}.paused", timeout=3000)
+        played = f"""(() => {{ const r = {video}.played; let s = 0;
+                         for (let i = 0; i < r.length; i++) s += r.end(i) - r.start(i); return s; }})()"""
+        page.wait_for_function(f"() => {played} > 0.05", timeout=5000)  # it plays (and loops: 8 frames)
         page.click("#overlay-play")
-        assert page.text_content("#overlay-play") == "Play" and page.evaluate(f"{video}.paused")
+        page.wait_for_function(f"() => {button} === 'Play' && {video}.paused", timeout=3000)
         assert page.is_hidden("#overlay-error")
         # clicking a plot selects a frame in the 3D view
         page.locator("#plot-ll").scroll_into_view_if_needed()

@@ -528,7 +528,11 @@ function overlayPlayer() {
   button.addEventListener("click", () => {
     if (video.paused) video.play().catch(() => {}); else video.pause();
   });
-  slider.addEventListener("input", () => { video.pause(); video.currentTime = (Number(slider.value) + 0.5) / fps; });
+  slider.addEventListener("input", () => {
+    video.pause();
+    video.currentTime = (Number(slider.value) + 0.5) / fps;
+    update();
+  });
   video.src = info.src;
   update(0);
 }
