@@ -50,6 +50,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
+import imageio_ffmpeg
 import numpy as np
 
 from markerless.body import BodyModel, joint_positions
@@ -448,8 +449,6 @@ class _Video:
         """Append one (H, W, 3) uint8 BGR frame (resized to the first frame's size if it differs)."""
         size = (image.shape[1], image.shape[0])
         if self.writer is None:
-            import imageio_ffmpeg
-
             self.size = size
             even = (size[0] + size[0] % 2, size[1] + size[1] % 2)
             self.writer = imageio_ffmpeg.write_frames(

@@ -64,8 +64,8 @@ person (as bodytrack reads them), and ``InitialPose.txt`` with
 
 Ground truth from HumanEva's motion capture
 --------------------------------------------
-HumanEva's ``Mocap_Data/`` holds Vicon marker trajectories (``.c3d``, and the
-same as ``.mat``); the 15 joints are computed from them by HumanEva's Matlab
+HumanEva's ``Mocap_Data/`` holds Vicon marker trajectories (``.c3d``, and
+``.mat`` files of the markers); the 15 joints are computed from them by HumanEva's Matlab
 toolbox (the subject's ``.mp`` limb parameters, ``sync_stream`` and
 ``cur_frame(..., 'body_pose')``), which this module does not re-implement. It
 reads what that toolbox gives, in the form the common Python loaders read:
@@ -114,6 +114,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CAL_FIELDS",
+    "HUMANEVA_15",
     "CameraSource",
     "find_camera_sources",
     "format_cal",
