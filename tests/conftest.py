@@ -4,20 +4,28 @@ The package reads CMU BVH clips only from a folder it is told
 (``MARKERLESS_MOCAP_DIR``; :func:`markerless.mocap.mocap_dir`). The tests know
 the developer layout, ``shared/data/mocap/cmu`` beside the checkout (or beside
 a folder that holds it, as for a git worktree), and name it when nothing else
-does. A test that needs the clips takes the ``cmu_dir`` fixture, which skips
-with one message, :data:`MOCAP_MISSING`, where there are none.
+does. The repository holds no third-party data: a test that needs the clips
+takes one of the fixtures below, which skip it with one message,
+:data:`MOCAP_MISSING`, naming what was looked for::
+
+    def test_walk(cmu_clip):
+        joints, fps = load_motion_joints(cmu_clip("131_01"), fps=60.0)
+
+    def test_every_clip(cmu_clips):
+        for clip in cmu_clips: ...
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
-MOCAP_MISSING = ("no CMU BVH clips: set MARKERLESS_MOCAP_DIR or put them in ../shared/data/mocap/cmu "
+MOCAP_MISSING = ("no CMU BVH clips ({what}): set MARKERLESS_MOCAP_DIR or put them in ../shared/data/mocap/cmu "
                  "(docs/motion-data.md)")
-"""The one skip message of the tests that need real motion clips."""
+"""The one skip message of the tests that need real motion clips; ``{what}`` names the folder or clip looked for."""
 
 _DEVELOPER_LAYOUT = Path("shared", "data", "mocap", "cmu")
 
@@ -34,6 +42,26 @@ def cmu_dir() -> Path:
     from markerless.mocap import mocap_dir
 
     folder = mocap_dir()
-    if folder is None or not any(folder.glob("*.bvh")):
-        pytest.skip(MOCAP_MISSING)
+    if folder is None:
+        pytest.skip(MOCAP_MISSING.format(what="MARKERLESS_MOCAP_DIR not set"))
     return folder
+
+
+@pytest.fixture
+def cmu_clip(cmu_dir: Path) -> Callable[[str], Path]:
+    """``cmu_clip("131_01")`` is that clip's ``.bvh`` file; the test is skipped if it is not there."""
+    def find(name: str) -> Path:
+        path = cmu_dir / f"{name}.bvh"
+        if not path.is_file():
+            pytest.skip(MOCAP_MISSING.format(what=f"no {path.name} in {cmu_dir}"))
+        return path
+    return find
+
+
+@pytest.fixture
+def cmu_clips(cmu_dir: Path) -> list[Path]:
+    """Every ``.bvh`` clip of the folder, sorted; the test is skipped if there is none."""
+    clips = sorted(cmu_dir.glob("*.bvh"))
+    if not clips:
+        pytest.skip(MOCAP_MISSING.format(what=f"no .bvh file in {cmu_dir}"))
+    return clips

@@ -291,8 +291,8 @@ def test_sequence_refuses_to_mix_frames(tmp_path, gait, rig2):
         synthesize(gait[:1], 60.0, tmp_path / "s", rig2, SynthSettings(masks="none"))
 
 
-def test_cmu_clip(tmp_path, rig2, cmu_dir):
-    joints, fps = load_motion_joints(cmu_dir / "131_01.bvh", 60.0)
+def test_cmu_clip(tmp_path, rig2, cmu_clip):
+    joints, fps = load_motion_joints(cmu_clip("131_01"), 60.0)
     joints, offset = centre_motion(joints[:5])
     assert offset[2] == 0.0
     out = synthesize(joints, fps, tmp_path / "cmu", rig2, SynthSettings(masks="exact", seed=2), name="131_01")
