@@ -12,6 +12,18 @@ frame with a warm start; they map a motion's joints onto the model's states.
 Both minimise Σ_j ||FK(x)_j − y_j||² plus a small ridge on the rotations that the
 joints do not determine (e.g. the twist of a straight arm), so that those stay
 near zero instead of drifting.
+
+Missing joints. A joint given as NaN (all three coordinates) is left out of the
+sum: 2D keypoints triangulated from a detector may lack one (BODY_25 and COCO
+have no top of the head; a joint seen by fewer than two cameras cannot be
+triangulated). What the remaining joints do not determine keeps its starting
+value: a missing head leaves the neck-to-head length at the preset's and the
+head's rotations near zero (the ridge); a missing wrist leaves the forearm's
+length at the preset's. The pelvis or both hips must be present (they place the
+body), and both hips or both shoulders (they turn it). Joints that are present
+count exactly as before: with every joint given, the results are bit for bit
+those of a fit that knows nothing of missing joints. Infinite coordinates, or a
+joint with only some coordinates NaN, are errors.
 """
 
 from __future__ import annotations
@@ -36,18 +48,27 @@ class FitResult:
 
     model: BodyModel
     state: np.ndarray  # (D,)
-    residuals: np.ndarray  # (J,) distance per joint, mm
+    residuals: np.ndarray  # (J,) distance per joint, mm; NaN for a missing joint
 
     @property
     def mean_residual(self) -> float:
-        return float(self.residuals.mean())
+        """Mean over the joints given."""
+        return float(np.nanmean(self.residuals))
 
 
 def initial_state(model: BodyModel, joints: np.ndarray) -> np.ndarray:
-    """A starting state from 15 joints (J, 3): root at the pelvis, facing as the hips say."""
+    """A starting state from 15 joints (J, 3): root at the pelvis, facing as the hips say.
+
+    A missing (NaN) pelvis is taken as the midpoint of the hips; missing hips
+    turn the body as the shoulders do.
+    """
     x = model.rest_state()
     pelvis = joints[JOINT_INDEX["pelvis"]]
+    if np.isnan(pelvis).any():
+        pelvis = 0.5 * (joints[JOINT_INDEX["l_hip"]] + joints[JOINT_INDEX["r_hip"]])
     left = joints[JOINT_INDEX["l_hip"]] - joints[JOINT_INDEX["r_hip"]]
+    if np.isnan(left).any():
+        left = joints[JOINT_INDEX["l_shoulder"]] - joints[JOINT_INDEX["r_shoulder"]]
     # The body's +y (left) axis turned by the yaw ψ is (-sin ψ, cos ψ, 0).
     yaw = np.arctan2(-left[0], left[1])
     for name, value in (("root_tx", pelvis[0]), ("root_ty", pelvis[1]), ("root_tz", pelvis[2]), ("root_yaw", yaw)):
@@ -55,22 +76,41 @@ def initial_state(model: BodyModel, joints: np.ndarray) -> np.ndarray:
     return model.clip(x)
 
 
-def _check_joints(joints: np.ndarray, what: str) -> np.ndarray:
+def _check_joints(joints: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Validate joints (..., J, 3); returns them with NaN rows zeroed, and weights (..., J, 1).
+
+    The weights are 1 for a present joint and 0 for a missing (all-NaN) one.
+    """
+    from markerless.joints import JOINT_NAMES
+
     joints = np.asarray(joints, dtype=float)
     if joints.shape[-2:] != (15, 3):
         raise InputError(f"expected 15 joints × 3 coordinates, got shape {joints.shape}", field=what)
-    bad = ~np.isfinite(joints).all(axis=-1)
+    missing = np.isnan(joints).all(axis=-1)
+    bad = ~np.isfinite(joints).all(axis=-1) & ~missing
     if bad.any():
-        from markerless.joints import JOINT_NAMES
-
         names = sorted({JOINT_NAMES[j] for j in np.argwhere(bad)[:, -1]})
-        raise InputError(f"joints {names} are missing or not finite", field=what)
-    return joints
+        raise InputError(f"joints {names} are not finite (a missing joint is NaN in all "
+                         f"three coordinates)", field=what)
+    hips = missing[..., [JOINT_INDEX["l_hip"], JOINT_INDEX["r_hip"]]].any(axis=-1)
+    shoulders = missing[..., [JOINT_INDEX["l_shoulder"], JOINT_INDEX["r_shoulder"]]].any(axis=-1)
+    if (missing[..., JOINT_INDEX["pelvis"]] & hips).any():
+        raise InputError("the pelvis and a hip are missing: nothing places the body", field=what)
+    if (hips & shoulders).any():
+        raise InputError("a hip and a shoulder are missing: nothing turns the body", field=what)
+    if missing.any():
+        joints = np.where(missing[..., None], 0.0, joints)
+    return joints, (~missing)[..., None].astype(float)
 
 
-def _pose_residuals(model: BodyModel, states: np.ndarray, joints: np.ndarray, rot: np.ndarray) -> np.ndarray:
-    """Residual vectors of a batch of states (N, D) against joints (J, 3) -> (N, 3J + R)."""
-    diff = (joint_positions(model, states) - joints).reshape(len(states), -1)
+def _pose_residuals(model: BodyModel, states: np.ndarray, joints: np.ndarray, rot: np.ndarray,
+                    weights: np.ndarray) -> np.ndarray:
+    """Residual vectors of a batch of states (N, D) against joints (J, 3) -> (N, 3J + R).
+
+    ``weights (J, 1)``: 1 for a present joint, 0 for a missing one (a product
+    by 1.0 is exact, so present joints' residuals are unchanged).
+    """
+    diff = ((joint_positions(model, states) - joints) * weights).reshape(len(states), -1)
     return np.concatenate([diff, states[:, rot] * RIDGE], axis=1)
 
 
@@ -83,14 +123,15 @@ def _batched_jacobian(fun, x: np.ndarray, step: np.ndarray) -> np.ndarray:
 
 def fit_pose(model: BodyModel, joints: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
     """The state whose joints best match ``joints`` (J, 3), sizes fixed -> (D,)."""
-    joints = _check_joints(joints, "joints")
-    x0 = initial_state(model, joints) if x0 is None else model.clip(np.asarray(x0, float))
+    given = np.asarray(joints, dtype=float)
+    joints, weights = _check_joints(given, "joints")
+    x0 = initial_state(model, given) if x0 is None else model.clip(np.asarray(x0, float))
     rot = np.flatnonzero(model.is_rotation)
     rot = rot[np.isfinite(model.lower[rot]) & np.isfinite(model.upper[rot])]
     step = np.where(model.is_rotation, 1e-6, 1e-4)
 
     def fun(X):
-        return _pose_residuals(model, X, joints, rot)
+        return _pose_residuals(model, X, joints, rot, weights)
 
     lo, hi = model.lower, model.upper
     x0 = np.clip(x0, lo + 1e-9 * (hi > lo), hi - 1e-9 * (hi > lo))
@@ -110,9 +151,11 @@ def fit_poses(model: BodyModel, joints: np.ndarray, x0: np.ndarray | None = None
     """Fit every frame of a motion, warm-starting from the previous frame.
 
     joints (F, J, 3) -> states (F, D). The yaw is unwrapped through the warm start,
-    so a person walking in circles keeps turning without a jump.
+    so a person walking in circles keeps turning without a jump. Missing (NaN)
+    joints are left out, frame by frame.
     """
-    joints = _check_joints(joints, "joints")
+    joints = np.asarray(joints, dtype=float)
+    _check_joints(joints, "joints")
     states = np.empty((len(joints), model.D))
     x = x0
     for f in range(len(joints)):
@@ -164,18 +207,21 @@ def fit_subject(model: BodyModel, joints: np.ndarray) -> FitResult:
     right shared); the pose is bounded by the joint limits. The radii are scaled
     by the ratio of the fitted to the preset's limb lengths.
 
+    Missing joints (NaN) are left out (module docstring); their residuals are NaN.
+
     Returns a :class:`FitResult` with the subject's model, the state and the
     per-joint residuals in mm.
     """
-    joints = _check_joints(joints, "init_joints")
+    given = np.asarray(joints, dtype=float)
+    joints, weights = _check_joints(given, "init_joints")
     layout, s0 = _size_layout(model)
-    x0 = initial_state(model, joints)
+    x0 = initial_state(model, given)
     D = model.D
     rot = np.flatnonzero(model.is_rotation & np.isfinite(model.lower) & np.isfinite(model.upper))
 
     def residual(z):
         m = _apply_sizes(model, layout, z[D:])
-        return _pose_residuals(m, z[None, :D], joints, rot)[0]
+        return _pose_residuals(m, z[None, :D], joints, rot, weights)[0]
 
     lo = np.concatenate([model.lower, np.where(s0 != 0, np.minimum(0.5 * s0, 1.5 * s0), -400.0)])
     hi = np.concatenate([model.upper, np.where(s0 != 0, np.maximum(0.5 * s0, 1.5 * s0), 400.0)])
@@ -195,7 +241,7 @@ def fit_subject(model: BodyModel, joints: np.ndarray) -> FitResult:
     fitted_len = sum(v for (k, what, _), v in zip(layout, z[D:]) if what == "length")
     subject = _apply_sizes(model, layout, z[D:], radius_scale=fitted_len / preset_len)
     state = subject.clip(z[:D])
-    err = np.linalg.norm(joint_positions(subject, state[None])[0] - joints, axis=-1)
+    err = np.linalg.norm(joint_positions(subject, state[None])[0] - given, axis=-1)
     return FitResult(model=subject, state=state, residuals=err)
 
 

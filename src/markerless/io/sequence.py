@@ -10,6 +10,7 @@ cameras::
       images/<cam>/000000.png ... or one image folder per camera (png or jpg)
       background/<cam>.png    optional empty-scene plate
       masks/<cam>/000000.png  optional foreground masks (0 background, 255 person)
+      keypoints/<cam>/*.json  optional 2D keypoints per frame (markerless.io.keypoints)
       init_joints.csv         optional 15 joints at the first frame
       groundtruth.csv         optional, for evaluation only (never read here)
 
@@ -32,6 +33,14 @@ crash a run: iteration stops after the last frame every camera could deliver,
 a :class:`SequenceWarning` names the camera and frame, and
 :attr:`Sequence.truncated` records it.
 
+Keypoint files are indexed, not read, when the folder is opened: frame ``f`` of
+a camera is the JSON file whose name ends in the number ``f``
+(:func:`markerless.io.keypoints.keypoint_files`); frames without a file have no
+detections. :meth:`Sequence.read_keypoints` reads one::
+
+    det = seq.read_keypoints("C1", 12)      # Detections, or None without a file
+    uv, conf = det.joints()                 # (Q, J, 2) pixels, (Q, J)
+
 Image files are numbered from 0 (``000000.png``, ``000001.png``, ...): the file
 number *is* the frame number used by ``groundtruth.csv`` and every output.
 
@@ -47,7 +56,7 @@ import re
 import shutil
 import tomllib
 import warnings
-from collections.abc import Iterator, Sequence as SequenceOf
+from collections.abc import Iterator, Mapping, Sequence as SequenceOf
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -58,6 +67,9 @@ import numpy as np
 from markerless.cameras import Rig, load_calibration, save_calibration
 from markerless.errors import InputError
 from markerless.io.joints_csv import read_joints_csv, write_joints_csv
+from markerless.io.keypoints import (
+    Detections, KeypointLayout, keypoint_files, read_openpose_json, write_openpose_json,
+)
 
 __all__ = [
     "CameraFiles",
@@ -99,6 +111,10 @@ class CameraFiles:
         One mask file per frame, or empty when the camera has no masks.
     background:
         The empty-scene plate, or None.
+    keypoints:
+        Frame -> OpenPose JSON file of ``keypoints/<camera>/``, in frame order;
+        empty when the camera has no keypoint folder. Frames without a file
+        are absent.
     """
 
     name: str
@@ -108,6 +124,7 @@ class CameraFiles:
     images: tuple[Path, ...] = ()
     masks: tuple[Path, ...] = ()
     background: Path | None = None
+    keypoints: Mapping[int, Path] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- low-level readers
@@ -291,6 +308,10 @@ class Sequence:
         """True when ``background/<camera>.png`` exists."""
         return self._camera(camera).background is not None
 
+    def has_keypoints(self, camera: str) -> bool:
+        """True when ``keypoints/<camera>/`` holds keypoint files."""
+        return bool(self._camera(camera).keypoints)
+
     # ---------------------------------------------------------------- single reads
 
     def read_frame(self, camera: str, frame: int) -> np.ndarray:
@@ -361,6 +382,38 @@ class Sequence:
             )
         _check_size(image, files.size, path=files.background, camera=camera, frame=None)
         return image
+
+    def read_keypoints(
+        self, camera: str, frame: int, layout: str | KeypointLayout | None = None
+    ) -> Detections | None:
+        """One camera's 2D keypoints at one frame.
+
+        Parameters
+        ----------
+        camera, frame:
+            Which.
+        layout:
+            The keypoints' layout or its name; by default told by their count
+            (:func:`markerless.io.keypoints.read_openpose_json`).
+
+        Returns
+        -------
+        Detections or None
+            ``points (Q, B, 2)``, ``confidence (Q, B)``; None when the frame has
+            no keypoint file.
+
+        Raises
+        ------
+        InputError
+            Unknown camera, a camera without ``keypoints/<camera>/``, a frame out
+            of range, or a bad file (named, with the field).
+        """
+        files = self._camera(camera)
+        if not files.keypoints:
+            raise InputError(f"no keypoints/{camera}/ folder", path=self.root, camera=camera)
+        self._check_range(frame, frame + 1)
+        path = files.keypoints.get(frame)
+        return None if path is None else read_openpose_json(path, layout)
 
     def read_init_joints(self) -> tuple[int, np.ndarray]:
         """The first row of ``init_joints.csv``.
@@ -642,9 +695,12 @@ def _discover_camera(root: Path, camera: str, size: tuple[int, int]) -> CameraFi
             raise InputError("cannot read the background plate", path=background, camera=camera)
         _check_size(plate, size, path=background, camera=camera, frame=None)
 
+    keypoint_dir = root / "keypoints" / camera
+    keypoints = keypoint_files(keypoint_dir, camera) if keypoint_dir.is_dir() else {}
+
     return CameraFiles(
         name=camera, size=tuple(size), n_frames=n_frames, video=video,
-        images=images, masks=masks, background=background,
+        images=images, masks=masks, background=background, keypoints=keypoints,
     )
 
 
@@ -666,7 +722,9 @@ def open_sequence(path: str | Path) -> Sequence:
     InputError
         Missing folder or calibration, a calibrated camera without frames, an
         image of the wrong size, an empty or gapped frame folder, cameras with
-        different frame counts, a ``frames`` count larger than the data.
+        different frame counts, a ``frames`` count larger than the data, a
+        keypoint folder of an unknown camera, an empty keypoint folder or two
+        keypoint files of one frame.
         The message names the file, camera, frame and field.
     """
     root = Path(path)
@@ -703,6 +761,15 @@ def open_sequence(path: str | Path) -> Sequence:
                 SequenceWarning,
                 stacklevel=2,
             )
+    # Keypoints of an unknown camera are refused, not ignored: a misnamed folder
+    # (Pose2Sim's "cam01_json") would otherwise silently leave a camera without them.
+    extra = sorted(set(_listing(root / "keypoints", dirs=True)) - set(cameras))
+    if extra:
+        raise InputError(
+            f"keypoint folders {extra} name no camera of calibration.toml "
+            f"({list(cameras)}); name each folder keypoints/<camera>/",
+            path=root / "keypoints",
+        )
 
     init = root / "init_joints.csv"
     truth = root / "groundtruth.csv"
@@ -744,8 +811,9 @@ class SequenceWriter:
     name, fps:
         Written to ``sequence.toml``.
     overwrite:
-        Replace the ``images/``, ``masks/`` and ``background/`` folders of an
-        existing sequence (default False: refuse, so stale frames never mix in).
+        Replace the ``images/``, ``masks/``, ``background/`` and ``keypoints/``
+        folders of an existing sequence (default False: refuse, so stale frames
+        never mix in).
     image_format:
         "png" (lossless) or "jpg" (JPEG quality 95: about a tenth of the size
         for noisy camera images). Masks and plates are always PNG.
@@ -777,7 +845,7 @@ class SequenceWriter:
         self._sizes = [(int(cam.size[0]), int(cam.size[1])) for cam in rig]
         self.n_written = 0
         self._with_masks: bool | None = None
-        owned = [self.root / d for d in ("images", "masks", "background")]
+        owned = [self.root / d for d in ("images", "masks", "background", "keypoints")]
         if any(d.exists() for d in owned):
             if not overwrite:
                 raise FileExistsError(
@@ -869,6 +937,34 @@ class SequenceWriter:
         folder.mkdir(parents=True, exist_ok=True)
         for cam, image in zip(self.camera_names, self._check_views(images, "background", 3)):
             _write_image(folder / f"{cam}.png", np.asarray(image, np.uint8))
+
+    def write_keypoints(self, camera: str, frame: int, points: np.ndarray,
+                        confidence: np.ndarray) -> Path:
+        """Write one camera's 2D keypoints at one frame, as OpenPose names them.
+
+        Parameters
+        ----------
+        camera:
+            A camera of the rig.
+        frame:
+            The frame (any order; frames without keypoints may be skipped).
+        points : (Q, B, 2) float
+            Q people × B keypoints of a known layout, px; NaN where missing.
+        confidence : (Q, B) float
+            0 where missing.
+
+        Returns
+        -------
+        Path
+            ``keypoints/<camera>/<camera>_<frame:012d>_keypoints.json``.
+        """
+        if camera not in self.camera_names:
+            raise ValueError(f"no camera {camera!r} in the rig {list(self.camera_names)}")
+        folder = self.root / "keypoints" / camera
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{camera}_{int(frame):012d}_keypoints.json"
+        write_openpose_json(path, points, confidence)
+        return path
 
     def write_init_joints(self, joints: np.ndarray, frame: int = 0) -> None:
         """Write ``init_joints.csv``: joints (J, 3) in mm at ``frame``."""
