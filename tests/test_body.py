@@ -185,11 +185,60 @@ def test_bad_preset_names_the_field():
         load_preset("nonexistent")
 
 
-def test_missing_joints_named(model):
+def test_bad_joints_named(model):
     joints = np.zeros((15, 3))
-    joints[JI["l_knee"]] = np.nan
+    joints[JI["l_knee"]] = np.inf
     with pytest.raises(InputError, match="l_knee"):
         fit_subject(model, joints)
+    joints[JI["l_knee"]] = (0.0, np.nan, 0.0)  # partly missing: not a missing joint
+    with pytest.raises(InputError, match="l_knee"):
+        fit_subject(model, joints)
+    joints = np.zeros((15, 3))
+    joints[[JI["pelvis"], JI["r_hip"]]] = np.nan
+    with pytest.raises(InputError, match="pelvis and a hip"):
+        fit_subject(model, joints)
+
+
+def _posed_joints(model):
+    x = model.rest_state()
+    for name, v in [("root_tx", 300), ("root_ty", -200), ("root_tz", 950), ("root_yaw", 0.7),
+                    ("l_hip_flex", 0.5), ("r_knee_flex", 0.6), ("l_elbow_flex", 0.9),
+                    ("r_shoulder_flex", 0.4)]:
+        x[model.dof_index(name)] = v
+    return joint_positions(model, x[None])[0]
+
+
+def test_fit_residuals_weigh_present_joints_exactly(model):
+    """With every joint present the weights are all 1.0, and x * 1.0 == x: the residuals,
+    hence the fits, are bit for bit those of the unweighted sum of squares."""
+    from markerless.body.fit import RIDGE, _check_joints, _pose_residuals
+
+    joints, weights = _check_joints(_posed_joints(model), "joints")
+    assert np.array_equal(weights, np.ones((15, 1)))
+    states = model.rest_state()[None] + np.random.default_rng(0).normal(0, 0.1, (3, model.D))
+    rot = np.flatnonzero(model.is_rotation & np.isfinite(model.lower) & np.isfinite(model.upper))
+    plain = np.concatenate([(joint_positions(model, states) - joints).reshape(3, -1),
+                            states[:, rot] * RIDGE], axis=1)
+    assert np.array_equal(_pose_residuals(model, states, joints, rot, weights), plain)
+
+
+def test_fit_subject_without_a_joint(model):
+    """A missing head top (BODY_25, COCO) or wrist leaves the other joints' fit intact."""
+    joints = _posed_joints(model)
+    full = fit_subject(model, joints)
+    for name in ("head", "r_wrist", "pelvis"):
+        partial = joints.copy()
+        partial[JI[name]] = np.nan
+        fit = fit_subject(model, partial)
+        assert np.isnan(fit.residuals[JI[name]])
+        others = np.delete(fit.residuals, JI[name])
+        assert others.max() < 5.0, (name, fit.residuals)
+        assert fit.mean_residual < full.mean_residual + 2.0
+        # the missing joint lands where the body puts it, near the truth
+        placed = joint_positions(fit.model, fit.state[None])[0, JI[name]]
+        assert np.linalg.norm(placed - joints[JI[name]]) < 80.0, name
+    x = fit_pose(full.model, np.where(np.arange(15)[:, None] == JI["l_ankle"], np.nan, joints))
+    assert np.isfinite(x).all()
 
 
 # --------------------------------------------------------------------------- preset validation (regressions)

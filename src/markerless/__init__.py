@@ -13,6 +13,8 @@ J     joints (15 evaluation joints unless stated otherwise)
 K     body parts
 P     sample points (per part, or in all)
 V     views (cameras)
+Q     people detected in one image (2D keypoints)
+B     keypoints of a detector's layout (25 for OpenPose BODY_25, ...)
 F     frames
 H×W   image height × width in pixels
 ====  ==========================================================

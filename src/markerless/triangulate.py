@@ -713,9 +713,6 @@ def select_people(rig: Rig, uv: SequenceOf[np.ndarray], conf: SequenceOf[np.ndar
     for v in range(V):  # V views
         if counts[v]:
             people[v, :counts[v]], people_conf[v, :counts[v]] = _clean(uv[v], conf[v])
-    if Q <= 1:
-        person = np.where(np.array(counts) > 0, 0, -1)
-        return people[:, 0], people_conf[:, 0], person
     tau = _tau(rig, threshold)
     xn = undistort_points(people, rig.K, rig.dist)  # (V, Q, J, 2)
     hyp = [(a, qa, b, qb) for a, b in combinations(range(V), 2)

@@ -228,21 +228,47 @@ def fit_subject(model: BodyModel, joints: np.ndarray) -> FitResult:
     lengths_free = np.array([what == "length" for _, what, _ in layout])
     lo[D:][lengths_free] = np.maximum(lo[D:][lengths_free], 20.0)
     z0 = np.clip(np.concatenate([x0, s0]), lo + 1e-6, hi - 1e-6)
+    # Sizes that no given joint depends on (the head's length without the head)
+    # keep their preset values: nothing would hold them, and the solver would
+    # push them to a bound.
+    free = np.ones(len(z0), dtype=bool)
+    free[D:] = _sizes_seen(model, layout, z0[D:], x0, weights[:, 0] > 0)
+    x_scale = np.concatenate([np.where(model.is_rotation, 1.0, 100.0), np.full(len(s0), 100.0)])
+
+    def free_residual(zf):
+        z = z0.copy()
+        z[free] = zf
+        return residual(z)
+
     best = None
     # A few starts for the arms and legs (bent or straight) guard against local minima.
     for start in _starts(model, z0, D):
-        res = least_squares(residual, np.clip(start, lo + 1e-6, hi - 1e-6), bounds=(lo, hi),
-                            x_scale=np.concatenate([np.where(model.is_rotation, 1.0, 100.0), np.full(len(s0), 100.0)]),
-                            max_nfev=400)
+        res = least_squares(free_residual, np.clip(start, lo + 1e-6, hi - 1e-6)[free],
+                            bounds=(lo[free], hi[free]), x_scale=x_scale[free], max_nfev=400)
         if best is None or res.cost < best.cost:
             best = res
-    z = best.x
+    z = z0.copy()
+    z[free] = best.x
     preset_len = sum(model.parts[k].length for k, what, _ in layout if what == "length")
     fitted_len = sum(v for (k, what, _), v in zip(layout, z[D:]) if what == "length")
     subject = _apply_sizes(model, layout, z[D:], radius_scale=fitted_len / preset_len)
     state = subject.clip(z[:D])
     err = np.linalg.norm(joint_positions(subject, state[None])[0] - given, axis=-1)
     return FitResult(model=subject, state=state, residuals=err)
+
+
+def _sizes_seen(model: BodyModel, layout, sizes: np.ndarray, state: np.ndarray,
+                present: np.ndarray) -> np.ndarray:
+    """(S,) bool: which free sizes move at least one present joint (present: (J,) bool)."""
+    if present.all():
+        return np.ones(len(sizes), dtype=bool)
+    base = joint_positions(_apply_sizes(model, layout, sizes), state[None])[0]
+    seen = np.empty(len(sizes), dtype=bool)
+    for i in range(len(sizes)):  # a dozen sizes
+        moved = joint_positions(_apply_sizes(model, layout, sizes + 10.0 * (np.arange(len(sizes)) == i)),
+                                state[None])[0]
+        seen[i] = (np.abs(moved - base)[present] > 1e-9).any()
+    return seen
 
 
 def _starts(model: BodyModel, z0: np.ndarray, D: int) -> list[np.ndarray]:
