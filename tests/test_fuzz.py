@@ -16,6 +16,7 @@ harder and differently each time.
 from __future__ import annotations
 
 import copy
+import json
 import math
 import os
 import re
@@ -38,6 +39,7 @@ from markerless.errors import MarkerlessError
 from markerless.io.bvh import parse_bvh, read_bvh
 from markerless.io.humaneva import format_cal, parse_cal, read_cal
 from markerless.io.joints_csv import read_joints_csv, write_joints_csv
+from markerless.io.keypoints import read_openpose_json
 
 EXAMPLES = int(os.environ.get("MARKERLESS_FUZZ_EXAMPLES", "100"))
 HANG_S = 5.0
@@ -219,6 +221,10 @@ CALIBRATION = format_calibration(default_rig(2, size=(64, 48)))
 PRESET_TEXT = resources.files("markerless.presets").joinpath("default.toml").read_text()
 PRESET = tomllib.loads(PRESET_TEXT)
 CAL = format_cal(default_rig(2)[1], rodrigues=True)
+KEYPOINTS = json.dumps({"version": 1.3, "people": [
+    {"person_id": [-1], "pose_keypoints_2d": [v for b in range(17) for v in (10.5 * b, 3.25 * b, 0.5)]},
+    {"person_id": [-1], "pose_keypoints_2d": [0] * 51},
+]})
 
 
 def test_the_bases_are_valid(scratch: Path) -> None:
@@ -229,6 +235,8 @@ def test_the_bases_are_valid(scratch: Path) -> None:
     assert len(parse_calibration(tomllib.loads(CALIBRATION, parse_float=Decimal))) == 2
     assert parse_preset(PRESET).D == 25
     assert parse_cal(CAL, "C2", (640, 480)).name == "C2"
+    (scratch / "ok_0.json").write_text(KEYPOINTS)
+    assert read_openpose_json(scratch / "ok_0.json").points.shape == (2, 17, 2)
 
 
 # --------------------------------------------------------------------------- BVH
@@ -258,6 +266,26 @@ def test_read_joints_csv(scratch: Path, data: st.DataObject) -> None:
     path = scratch / "fuzz.csv"
     path.write_bytes(data.draw(byte_inputs(base)))
     parses_or_input_error(lambda: read_joints_csv(path))
+
+
+# --------------------------------------------------------------------------- OpenPose JSON
+
+
+@FUZZ
+@given(data=byte_inputs(KEYPOINTS))
+def test_read_openpose_json_bytes(scratch: Path, data: bytes) -> None:
+    path = scratch / "fuzz_000000000001_keypoints.json"
+    path.write_bytes(data)
+    parses_or_input_error(lambda: read_openpose_json(path))
+
+
+@FUZZ
+@given(doc=mutated_doc(json.loads(KEYPOINTS)))
+def test_read_openpose_json_document(scratch: Path, doc: dict) -> None:
+    path = scratch / "fuzz_000000000002_keypoints.json"
+    path.write_text(json.dumps(doc, default=str))
+    parses_or_input_error(lambda: read_openpose_json(path))
+    parses_or_input_error(lambda: read_openpose_json(path, "HALPE_26"))
 
 
 # --------------------------------------------------------------------------- calibration.toml
@@ -635,6 +663,13 @@ BAD_SEQUENCES = {  # what is broken -> (edit, extra options, words the one-line 
     "init_joints header only": (
         lambda s: (s / "init_joints.csv").write_text((s / "init_joints.csv").read_text().splitlines()[0] + "\n"),
         [], "init_joints.csv: no frame"),
+    "keypoints of an unknown camera": (lambda s: (s / "keypoints" / "cam01_json").mkdir(parents=True), [],
+                                       "keypoint folders ['cam01_json'] name no camera"),
+    "two keypoint files of one frame": (
+        lambda s: ((s / "keypoints" / "C1").mkdir(parents=True),
+                   (s / "keypoints" / "C1" / "C1_000000000001_keypoints.json").write_text('{"people": []}'),
+                   (s / "keypoints" / "C1" / "C1_1.json").write_text('{"people": []}')), [],
+        "camera 'C1', frame 1: frame 1 has two files"),
     "run.toml coarse not an integer": (
         lambda s: (s / "run.toml").write_text(_RUN.replace("coarse = 300", "coarse = 'many'")),
         ["--config", "{seq}/run.toml"], "run.toml, field 'config.coarse': must be an integer, got 'many'"),

@@ -204,6 +204,8 @@ def test_people_and_no_people(tmp_path):
      "people[0].pose_keypoints_2d", "confidence"),
     ('{"people": [{"pose_keypoints_2d": [NaN, 2, 0.5' + ", 0" * 72 + ']}]}',
      "people[0].pose_keypoints_2d", "not finite"),
+    ('{"people": [{"pose_keypoints_2d": [1' + "0" * 400 + ', 2, 0.5' + ", 0" * 72 + ']}]}',
+     "people[0].pose_keypoints_2d", "too large"),
     ('{"people": [{"pose_keypoints_2d": [' + ", ".join(["0"] * 75) + ']}, '
      '{"pose_keypoints_2d": [' + ", ".join(["0"] * 51) + ']}]}',
      "people[1].pose_keypoints_2d", r"people\[0\] has 25"),
@@ -332,6 +334,28 @@ def test_reprojection_error_behind_a_camera():
 
 
 # --------------------------------------------------------------------------- robustness
+
+
+def test_detect_is_seeded_and_corrupts_as_stated():
+    rig = default_rig(4, size=HD)
+    X = _pose()
+    first = detect(rig, X, np.random.default_rng(1))
+    again = detect(rig, X, np.random.default_rng(1))
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a, b)
+    rng = np.random.default_rng(2)
+    uv, conf = map(np.stack, zip(*(detect(rig, X, rng) for _ in range(300))))  # (T, V, J, ...)
+    truth = rig.project(X)
+    assert abs((conf == 0).mean() - 0.10) < 0.01 and np.isnan(uv[conf == 0]).all()
+    assert conf[conf > 0].min() >= 0.5
+    own = np.linalg.norm(uv - truth, axis=-1)
+    mirrored = np.linalg.norm(uv - truth[:, MIRROR], axis=-1)
+    apart = np.linalg.norm(truth - truth[:, MIRROR], axis=-1) > 60.0  # (V, J): pairs told apart
+    paired = apart & (MIRROR != np.arange(15))
+    seen = (conf > 0) & paired
+    assert abs((mirrored < own)[seen].mean() - 0.05) < 0.01  # swapped labels
+    kept = seen & (own < mirrored) | (conf > 0) & (MIRROR == np.arange(15))
+    assert abs((uv - truth)[kept].std() - NOISE_PX) < 0.1
 
 
 @pytest.mark.parametrize("distorted", [False, True], ids=["pinhole", "distorted"])

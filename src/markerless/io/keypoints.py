@@ -404,7 +404,10 @@ def _parse_person(values: object, path: Path, where: str) -> np.ndarray:
     for i, x in enumerate(values):
         if not _is_number(x):
             raise InputError(f"item {i} is {show_value(x)}, not a number", path=path, field=where)
-    table = np.array(values, dtype=np.float64).reshape(-1, 3)  # (B, 3)
+    try:
+        table = np.array(values, dtype=np.float64).reshape(-1, 3)  # (B, 3)
+    except OverflowError:  # an integer beyond the float range
+        raise InputError("a number is too large", path=path, field=where) from None
     c = table[:, 2]
     bad = ~np.isfinite(c) | (c < 0)
     if bad.any():
