@@ -26,18 +26,24 @@ its own:
    most support wins, and each view keeps the person that agrees with it (or
    none, if no one there does).
 3. **Fix left/right swaps** (:func:`fix_swaps`). For each of the six left/right
-   pairs (shoulders, elbows, wrists, hips, knees, ankles), a hypothesis is two
-   views *and* whether the second view's labels are swapped. Under the winning
-   hypothesis every view picks the labelling that agrees with it; if most views
-   then call the labels swapped, the hypothesis itself was mirrored, and the
-   majority's labels are kept.
+   pairs (shoulders, elbows, wrists, hips, knees, ankles), any two detections
+   in two views, whatever their labels, make a candidate point, and a
+   hypothesis is two candidates; each view assigns its two detections to them
+   as labelled or exchanged. An exchange costs a quarter of the pair's
+   confidence and needs two other views to confirm the labels, so labels stay
+   as detected unless the views clearly disagree, and then the majority of
+   views keeps its labels. The skeleton settles what the images cannot tell:
+   shoulders and hips turn together, and straight bones are shorter than
+   crossed ones.
 4. **Triangulate each joint robustly** (:func:`triangulate_points`): RANSAC
    over all pairs of views (they are few: V(V-1)/2 hypotheses per joint,
-   enumerated, so no random numbers are needed), then the inliers of the best
-   hypothesis are triangulated together by confidence-weighted DLT
+   enumerated, so no random numbers are needed), each hypothesis improved once
+   from the views within 2τ of it (local optimisation, LO-RANSAC); then the
+   inliers of the best are triangulated together by confidence-weighted DLT
    (:func:`dlt`) and refined by Gauss–Newton on the reprojection error in
    pixels, distortion included (:func:`refine`); inliers are re-checked
-   against the refined point until they settle.
+   against the refined point until they settle. :func:`dilution` says how
+   well the views that remain pin each joint down.
 
 **Support.** A hypothesis is scored by the truncated quadratic agreement of
 every detection with its projection (MSAC; Torr & Zisserman 2000)::
@@ -67,8 +73,9 @@ forward-difference Jacobian; a few iterations converge from the DLT.
 Accuracy. Noise of σ pixels per axis in every view limits the error from below,
 whatever the method: with 5 px on ``default_rig(4)`` at 640×480 (f ≈ 417 px,
 3.5 m away, so 5 px ≈ 43 mm across each ray) even least squares with the true
-correspondences is off by about 39 mm on average, at 1920×1080 by about 13 mm
-(tests/test_keypoints.py measures both).
+correspondences is off by about 40 mm on average, at 1920×1080 by about 14 mm
+(``test_noise_floor_depends_on_resolution``). ``benchmarks/triangulation.py``
+measures the whole pipeline; docs/algorithms.md has its table.
 
 References
 ----------
@@ -77,6 +84,7 @@ References
   §4.7 (RANSAC).
 - M. A. Fischler and R. C. Bolles, "Random sample consensus", *Comm. ACM*
   24(6), 1981.
+- O. Chum, J. Matas and J. Kittler, "Locally optimized RANSAC", *DAGM* 2003.
 - P. H. S. Torr and A. Zisserman, "MLESAC: a new robust estimator with
   application to estimating image geometry", *CVIU* 78(1), 2000 (MSAC's
   truncated cost).
@@ -464,11 +472,13 @@ def fix_swaps(rig: Rig, uv: np.ndarray, conf: np.ndarray, *,
 
     Each left/right pair (shoulders, elbows, ...) is treated without its labels
     first. Any two of its detections in two different views, whichever their
-    labels, give a candidate 3D point (improved once from the detections that
-    agree with it within 2τ: local optimisation, as in LO-RANSAC). A
-    hypothesis is two such points; each view assigns its two detections to
-    them as labelled or exchanged (:func:`_support`), and which of the two
-    points is the left one is the hypothesis' orientation. Exchanging a view's
+    labels, give a candidate 3D point. A hypothesis is two candidates at least
+    10 cm apart that share no detection; each view assigns its two detections
+    to them as labelled or exchanged, whichever agrees better
+    (:func:`_support`), and the most promising hypotheses are improved once
+    from all the detections so assigned (local optimisation, as in
+    LO-RANSAC). Which of the two points is the left one is the hypothesis'
+    orientation. Exchanging a view's
     labels costs a quarter of its pair's confidence, and is done only where
     the exchanged labels agree well (half the pair's confidence) and two other
     views agree with the orientation as labelled (two detections always fit

@@ -35,8 +35,8 @@ detector's layout. Missing keypoints are NaN in ``points`` and 0 in
 Layouts
 -------
 The layout is told by the number of keypoints per person (25, 17, 26 or 18), or
-given by name; every file of a camera then must have it. The keypoint orders
-are those the detectors document:
+given by name (a name is checked against the count). The keypoint orders are
+those the detectors document:
 
 - **BODY_25** (OpenPose's default): ``Nose, Neck, RShoulder, RElbow, RWrist,
   LShoulder, LElbow, LWrist, MidHip, RHip, RKnee, RAnkle, LHip, LKnee, LAnkle,
