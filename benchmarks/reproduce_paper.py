@@ -37,6 +37,10 @@ this script resumes where it stopped and a code change re-tracks everything.
 over seeds of the frame-weighted mean over the sequences of a set
 (:func:`markerless.metrics.pooled`, :func:`markerless.metrics.spread`).
 
+4. **The unseen family** (``benchmarks/eval_unseen.py``, docs/unseen.md): another
+   body, renderer and rigs, mirrored motion; the same filters at equal
+   evaluations, in a section of its own at the end (``--no-unseen`` leaves it out).
+
 Plots are drawn with OpenCV (no matplotlib dependency).
 
 References
@@ -70,7 +74,7 @@ import cv2
 import numpy as np
 
 from _common import machine
-from make_sequences import (RECIPES, Recipes, SequenceRecipe, cache_root, code_hash, ensure_sequences, load_recipes,
+from make_sequences import (RECIPES, Recipes, cache_root, code_hash, ensure_sequences, load_recipes,
                             recipe_record)
 from markerless.body import load_preset
 from markerless.body.fit import fit_poses
@@ -137,13 +141,14 @@ class Record:
 class Runner:
     """Tracks and scores runs, reusing the records of earlier invocations.
 
-    sequences: {name: (recipe, folder)}; root: the run cache; fresh: ignore records.
+    sequences: {name: (recipe, folder)}; hashes: {name: the hash of the sequence's
+    recipe}, part of every run's key; root: the run cache; fresh: ignore records.
     """
 
-    def __init__(self, sequences: dict[str, tuple[SequenceRecipe, Path]], recipes: Recipes, root: Path,
+    def __init__(self, sequences: dict[str, tuple[object, Path]], hashes: dict[str, str], root: Path,
                  fresh: bool = False, log=print) -> None:
         self.sequences = sequences
-        self.hashes = {n: recipe_record(r, recipes.render)["hash"] for n, (r, _) in sequences.items()}
+        self.hashes = dict(hashes)
         self.root, self.fresh, self.log = root, fresh, log
         self.code = code_hash()
         self.records: list[Record] = []
@@ -1078,6 +1083,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--recipes", type=Path, default=RECIPES)
     parser.add_argument("--doc", type=Path, default=DOC, help="the Markdown file to write (default docs/results.md)")
     parser.add_argument("--figures", type=Path, default=FIGURES, help="folder of the PNG figures (default docs/figures)")
+    parser.add_argument("--no-unseen", dest="unseen", action="store_false",
+                        help="leave out the unseen family's section (benchmarks/eval_unseen.py)")
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     command = "python benchmarks/reproduce_paper.py" + ("" if argv is None and len(sys.argv) == 1 else
@@ -1089,12 +1096,20 @@ def main(argv: list[str] | None = None) -> int:
     sequences = ensure_sequences(recipes, args.quick, log=lambda m: print("  " + m))
     root = cache_root() / "runs"
     root.mkdir(parents=True, exist_ok=True)
-    runner = Runner(sequences, recipes, root, fresh=args.fresh)
+    runner = Runner(sequences, {n: recipe_record(r, recipes.render)["hash"] for n, (r, _) in sequences.items()}, root,
+                    fresh=args.fresh)
     names = list(sequences)
     test = [n for n, (r, _) in sequences.items() if r.set == "test"]
     run_all(runner, plan, names, test, seeds)
     report = Report(runner, plan, seeds, args.quick, command, args.figures, args.doc)
     report.write(time.perf_counter() - t0)
+    if args.unseen:  # its own section after the test set's, from the same run cache (docs/unseen.md)
+        from eval_unseen import evaluate
+        from make_unseen import load_family
+        section = evaluate(load_family(), args.quick, seeds=seeds, fresh=args.fresh, command=command,
+                           outputs=(args.doc, args.figures), log=lambda m: print("  " + m))
+        with args.doc.open("a") as fh:
+            fh.write("\n" + section + "\n")
     print(f"wrote {args.doc} and figures in {args.figures} in {(time.perf_counter() - t0) / 60:.1f} min")
     for line in report.findings:
         print("  - " + line)
