@@ -324,3 +324,31 @@ def test_concatenate_keeps_owners():
                    np.array([6]), np.array([1]))
     both = concatenate([a, b])
     assert both.names == ("s0", "x") and both.owner.tolist() == [0, 1] and both.material.tolist() == [0, 6]
+
+
+# --------------------------------------------------------------------------- the recipe file
+
+
+def test_recipe_file_parses_and_hashes(tmp_path):
+    clip("131_01")
+    from make_unseen import RECIPES, load_family, recipe_record
+
+    family = load_family()
+    assert len(family.sequences) == 8 and len(family.variants) == 2
+    assert all(r.spec.motion.mirror and r.source_set in ("test", "tuning") for r in family.sequences)
+    assert all(4 <= r.spec.rig.cameras <= 8 and r.headline == ("C1", "C2", "C3", "C4") for r in family.sequences)
+    assert {r.spec.plates for r in family.variants} == {False, True} and any(r.spec.distractor for r in family.variants)
+    quick = family.selection(quick=True)
+    assert quick and all(r.quick and r.spec.motion.frames <= 30 and r.folder_name.endswith("-first30") for r in quick)
+    record = recipe_record(family.sequences[0])
+    assert record == recipe_record(family.sequences[0]) and str(mocap_dir()) not in str(record)
+    text = RECIPES.read_text()
+    edited = tmp_path / "unseen.toml"
+    edited.write_text(text.replace("heading_deg = 57.0", "heading_deg = 58.0", 1))
+    assert recipe_record(load_family(edited).sequences[0])["hash"] != record["hash"]
+    edited.write_text(text.replace("heading_deg = 57.0", "heading = 57.0", 1))
+    with pytest.raises(InputError, match="unknown keys"):
+        load_family(edited)
+    edited.write_text(text.replace("cameras = 5, size", "lenses = 5, size", 1))
+    with pytest.raises(InputError, match="unknown rig keys"):
+        load_family(edited)
