@@ -46,7 +46,7 @@ from markerless.joints import JOINT_NAMES
 from markerless.metrics import Spread, spread
 from markerless.observe import ObserveParams, iter_observations, mask_iou
 from markerless.track import TrackConfig
-from reproduce_paper import Runner, compare, matched_configs, md_table, provenance, seed_spread
+from reproduce_paper import Runner, compare, matched_configs, md_table, provenance, seed_spread, true_pose_overlap
 from unseen.sequence import TRUTH
 
 EXPERIMENT = "unseen"
@@ -106,20 +106,25 @@ def sequence_mask_iou(folder: Path, cameras: tuple[str, ...], params: ObservePar
 
 
 def mask_iou_table(sequences: dict[str, tuple[UnseenRecipe, Path]], hashes: dict[str, str],
-                   cache: Path | None = None) -> dict[str, dict[str, float]]:
-    """:func:`sequence_mask_iou` on the headline views of every sequence, cached beside the runs
-    (keyed by the sequence's recipe hash and the observation code)."""
+                   cache: Path | None = None) -> dict[str, dict]:
+    """Per sequence, on its headline views: ``iou`` — :func:`sequence_mask_iou` per camera — and
+    ``true_pose`` — the (precision, recall) of the tracker's model at the true pose against the
+    foreground the tracker computes (:func:`reproduce_paper.true_pose_overlap`: its ceiling). Cached
+    beside the runs, keyed by the sequence's recipe hash and the tracking code."""
     cache = cache_root() / "unseen_iou" if cache is None else cache
     cache.mkdir(parents=True, exist_ok=True)
     params = TrackConfig().observe_params
     out = {}
     for name, (recipe, folder) in sequences.items():
-        key = hashlib.sha256(json.dumps([hashes[name], code_hash(), repr(params)]).encode()).hexdigest()[:20]
+        key = json.dumps(["iou, true pose", hashes[name], code_hash(), repr(params)])
+        key = hashlib.sha256(key.encode()).hexdigest()[:20]
         path = cache / f"{key}.json"
         if path.is_file():
             out[name] = json.loads(path.read_text())
         else:
-            out[name] = sequence_mask_iou(folder, recipe.headline, params)
+            precision, recall = true_pose_overlap(folder, list(recipe.headline))
+            out[name] = {"iou": sequence_mask_iou(folder, recipe.headline, params),
+                         "true_pose": [float(precision.mean()), float(recall.mean())]}
             path.write_text(json.dumps(out[name]) + "\n")
     return out
 
@@ -233,13 +238,18 @@ class UnseenReport:
     def iou_table(self) -> str:
         rows = []
         for name in self.names:
-            per = self.iou.get(name, {})
-            if not per:
+            if name not in self.iou:
                 continue
+            per, (precision, recall) = self.iou[name]["iou"], self.iou[name]["true_pose"]
             worst = min(per, key=per.get)
             source = "plates" if open_sequence(self.r.sequences[name][1]).has_background(worst) else "MOG2"
-            rows.append([name, source, f"{np.mean(list(per.values())):.3f}", f"{worst} {per[worst]:.3f}"])
-        return md_table(["sequence", "foreground from", "mask IoU, headline views (mean over frames)", "worst view"], rows)
+            hpf = [r for r in self.records("HPF") if r.sequence == name]
+            rows.append([name, source, f"{np.mean(list(per.values())):.3f}", f"{worst} {per[worst]:.3f}",
+                         f"{precision:.3f} / {recall:.3f}",
+                         spread([r.metrics["precision"] for r in hpf]).format(3) + " / "
+                         + spread([r.metrics["recall"] for r in hpf]).format(3)])
+        return md_table(["sequence", "foreground from", "mask IoU, headline views (mean over frames)", "worst view",
+                         "the tracker's model at the true pose: precision / recall", "HPF: precision / recall"], rows)
 
     def targets(self, winners: list[str], frame0: Spread) -> str:
         hpf = "HPF"
@@ -297,7 +307,10 @@ class UnseenReport:
         L.append(table + "\n")
         L.append("### Foreground masks\n")
         L.append("The masks the tracker computes from the images (background subtraction against the plates, "
-                 "`markerless.observe`) against the exact masks of the render (`truth/masks`).\n")
+                 "`markerless.observe`) against the exact masks of the render (`truth/masks`); and the silhouette "
+                 "precision and recall against those masks of the tracker's model *at the true pose* (fitted to "
+                 "`init_joints.csv` as `markerless track` fits it, posed by least squares on each frame's true "
+                 "joints: the ceiling of those columns for this model) beside the hierarchical filter's.\n")
         L.append(self.iou_table() + "\n")
         L.append("### Targets\n")
         L.append(self.targets(winners, frame0) + "\n")
