@@ -46,7 +46,7 @@ from markerless.joints import JOINT_NAMES
 from markerless.metrics import Spread, spread
 from markerless.observe import ObserveParams, iter_observations, mask_iou
 from markerless.track import TrackConfig
-from reproduce_paper import Runner, compare, matched_configs, md_table, provenance, seed_spread, true_pose_overlap
+from reproduce_paper import REPO, Runner, compare, matched_configs, md_table, provenance, seed_spread, true_pose_overlap
 from unseen.sequence import TRUTH
 
 EXPERIMENT = "unseen"
@@ -279,7 +279,8 @@ class UnseenReport:
         L = ["## The unseen family: bodies, cameras and motions no setting has seen\n"]
         if self.quick:
             L.append("> **QUICK MODE (smoke test).** The first frames of two sequences: far too few for any conclusion.\n")
-        L.append(provenance(command, outputs) + ".\n")
+        inside = tuple(p for p in outputs if p.resolve().is_relative_to(REPO))  # git cannot exclude paths outside
+        L.append(provenance(command, inside) + ".\n")
         L.append("A second synthetic family, kept apart from tuning (docs/unseen.md, `benchmarks/unseen.toml`, rendered by "
                  "`benchmarks/make_unseen.py`): CMU clips of both sets **mirrored left-right** in windows of their own, at "
                  "new headings; a body of round cones, ellipsoids and boxes posed by the whole BVH skeleton (a torso that "
