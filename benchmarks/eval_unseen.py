@@ -168,22 +168,21 @@ class UnseenReport:
                          "cameras", "image", "headline field of view °", "camera distance m", "camera height m",
                          "render seed"], rows)
 
-    def error_table(self, tag: str) -> tuple[str, list[str]]:
-        """Per sequence and filter: 3D error, bold lowest, the winner and HPF against the best other; + winners."""
-        rows, winners = [], []
+    def error_table(self, tag: str) -> str:
+        """Per sequence and filter: 3D error, bold lowest, the winner and HPF against the best other."""
+        rows = []
         for name in self.names:
             cells = [self.cell(l, [name], tag=tag) for l in self.labels]
             means = np.array([c.mean for c in cells])
             best = int(np.nanargmin(means)) if np.isfinite(means).any() else -1
             row = [name, self.r.sequences[name][0].action, str(self.frames([name], tag))]
             row += [f"**{c.format(1)}**" if j == best else c.format(1) for j, c in enumerate(cells)]
-            winners.append(self.labels[best] if best >= 0 else "n/a")
             others = [(c, l) for c, l in zip(cells[1:], self.labels[1:]) if c.n]
             verdict = "n/a"
             if cells[0].n and others:
                 c, l = min(others, key=lambda x: x[0].mean)
                 verdict = f"{compare(cells[0], c, True)} ({l})"
-            rows.append(row + [winners[-1], verdict])
+            rows.append(row + [self.labels[best] if best >= 0 else "n/a", verdict])
         pooled = [self.cell(l, self.names, tag=tag) for l in self.labels]
         walk = [self.cell(l, self.walking(), tag=tag) for l in self.labels]
         evals = [self.cell(l, self.names, "evaluations_per_frame", tag) for l in self.labels]
@@ -195,7 +194,7 @@ class UnseenReport:
                     + [c.format(1) for c in walk] + ["", ""])
         rows.append(["evaluations / frame", "", ""] + [f"{e.mean:.0f}" if e.n else "n/a" for e in evals] + ["", ""])
         header = ["sequence", "action", "frames"] + [f"{l} mm" for l in self.labels] + ["lowest", "HPF against the best other"]
-        return md_table(header, rows), winners
+        return md_table(header, rows)
 
     def frames(self, names: list[str], tag: str = "4 views") -> int:
         recs = {r.sequence: r.metrics["frames"] for r in self.records("HPF", tag)}
@@ -251,7 +250,7 @@ class UnseenReport:
         return md_table(["sequence", "foreground from", "mask IoU, headline views (mean over frames)", "worst view",
                          "the tracker's model at the true pose: precision / recall", "HPF: precision / recall"], rows)
 
-    def targets(self, winners: list[str], frame0: Spread) -> str:
+    def targets(self, frame0: Spread) -> str:
         hpf = "HPF"
         mean, walk = self.cell(hpf, self.names), self.cell(hpf, self.walking())
         joints = {j: self.cell(hpf, self.names, lambda r, j=j: r.metrics["per_joint_mm"][j]).mean for j in JOINT_NAMES}
@@ -292,12 +291,12 @@ class UnseenReport:
                  f"Seeds {', '.join(map(str, self.seeds))}; each cell is the mean ± sample std over the seeds of the "
                  "frame-weighted mean 3D error (mm, 15 joints).\n")
         L.append(self.sequences_table() + "\n")
-        winners = []
+        L.append("Actions are those of the clips in `recipes.toml`; the \"walks\" come from CMU 131_01, the "
+                 "database's \"Michael Jackson styled\" start-walk-stop (crouches, arms raised to the head), the "
+                 "\"walking\" rows below pool them.\n")
         for tag in self.tags:
             L.append(f"### 3D error per sequence, {tag}\n")
-            table, w = self.error_table(tag)
-            winners = w if tag == "4 views" else winners
-            L.append(table + "\n")
+            L.append(self.error_table(tag) + "\n")
         L.append("### 3D error per joint, 4 views (all sequences)\n")
         L.append(self.joint_table() + "\n")
         L.append("### Frame 0: from the true joints\n")
@@ -314,7 +313,7 @@ class UnseenReport:
                  "joints: the ceiling of those columns for this model) beside the hierarchical filter's.\n")
         L.append(self.iou_table() + "\n")
         L.append("### Targets\n")
-        L.append(self.targets(winners, frame0) + "\n")
+        L.append(self.targets(frame0) + "\n")
         return "\n".join(L)
 
 

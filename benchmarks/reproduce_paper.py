@@ -26,6 +26,9 @@ read when the script runs):
    Budgets are matched to what the hierarchical filter *measured*: its mean
    evaluations per frame E on that sequence (mean over seeds) set
    Condensation's N = E and the APF's N = E / L.
+4. **The unseen family** (``benchmarks/eval_unseen.py``, docs/unseen.md): another
+   body, renderer and rigs, mirrored motion; the same filters at equal
+   evaluations, in a section of its own at the end (``--no-unseen`` leaves it out).
 
 Each run (one sequence, one configuration, one seed) is tracked by
 :func:`markerless.track.track_sequence`, scored by
@@ -36,10 +39,6 @@ this script resumes where it stopped and a code change re-tracks everything.
 ``--fresh`` ignores the records. Tables give mean ± sample standard deviation
 over seeds of the frame-weighted mean over the sequences of a set
 (:func:`markerless.metrics.pooled`, :func:`markerless.metrics.spread`).
-
-4. **The unseen family** (``benchmarks/eval_unseen.py``, docs/unseen.md): another
-   body, renderer and rigs, mirrored motion; the same filters at equal
-   evaluations, in a section of its own at the end (``--no-unseen`` leaves it out).
 
 Plots are drawn with OpenCV (no matplotlib dependency).
 
