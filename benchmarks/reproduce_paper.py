@@ -7,7 +7,7 @@ One command (re)generates ``docs/results.md`` and the figures
     .venv/bin/python benchmarks/reproduce_paper.py --quick    # smoke test: < 10 min on 2 cores
 
 What runs (sequences, budgets and seeds come from ``benchmarks/recipes.toml``;
-every other filter setting is :class:`markerless.track.TrackConfig`'s default,
+every other filter setting is :class:`markerless.config.TrackConfig`'s default,
 read when the script runs):
 
 1. **Sequences.** :mod:`make_sequences` renders the CMU clips once (4 views,
@@ -26,6 +26,9 @@ read when the script runs):
    Budgets are matched to what the hierarchical filter *measured*: its mean
    evaluations per frame E on that sequence (mean over seeds) set
    Condensation's N = E and the APF's N = E / L.
+4. **The unseen family** (``benchmarks/eval_unseen.py``, docs/unseen.md): another
+   body, renderer and rigs, mirrored motion; the same filters at equal
+   evaluations, in a section of its own at the end (``--no-unseen`` leaves it out).
 
 Each run (one sequence, one configuration, one seed) is tracked by
 :func:`markerless.track.track_sequence`, scored by
@@ -69,11 +72,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from _common import machine
-from make_sequences import (RECIPES, Recipes, SequenceRecipe, cache_root, code_hash, ensure_sequences, load_recipes,
+from _common import machine, use_mocap_dir
+from make_sequences import (RECIPES, Recipes, cache_root, code_hash, ensure_sequences, load_recipes,
                             recipe_record)
 from markerless.body import load_preset
 from markerless.body.fit import fit_poses
+from markerless.config import TrackConfig
 from markerless.evaluate import evaluate_run, load_track
 from markerless.filters.hpf import aggregation_depths
 from markerless.io.joints_csv import read_joints_csv
@@ -82,7 +86,7 @@ from markerless.io.sequence import open_sequence
 from markerless.metrics import Spread, depth_split, pooled, silhouette_overlap, spread
 from markerless.observe import ObserveParams, iter_observations
 from markerless.outline import OUTLINE_LAYOUT, outline_polygons, project_parts, render_silhouettes
-from markerless.track import TrackConfig, initial_subject, track_sequence
+from markerless.track import initial_subject, track_sequence
 from markerless.viz import BONES, PALETTE
 
 REPO = Path(__file__).resolve().parents[1]
@@ -137,13 +141,14 @@ class Record:
 class Runner:
     """Tracks and scores runs, reusing the records of earlier invocations.
 
-    sequences: {name: (recipe, folder)}; root: the run cache; fresh: ignore records.
+    sequences: {name: (recipe, folder)}; hashes: {name: the hash of the sequence's
+    recipe}, part of every run's key; root: the run cache; fresh: ignore records.
     """
 
-    def __init__(self, sequences: dict[str, tuple[SequenceRecipe, Path]], recipes: Recipes, root: Path,
+    def __init__(self, sequences: dict[str, tuple[object, Path]], hashes: dict[str, str], root: Path,
                  fresh: bool = False, log=print) -> None:
         self.sequences = sequences
-        self.hashes = {n: recipe_record(r, recipes.render)["hash"] for n, (r, _) in sequences.items()}
+        self.hashes = dict(hashes)
         self.root, self.fresh, self.log = root, fresh, log
         self.code = code_hash()
         self.records: list[Record] = []
@@ -1078,7 +1083,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--recipes", type=Path, default=RECIPES)
     parser.add_argument("--doc", type=Path, default=DOC, help="the Markdown file to write (default docs/results.md)")
     parser.add_argument("--figures", type=Path, default=FIGURES, help="folder of the PNG figures (default docs/figures)")
+    parser.add_argument("--no-unseen", dest="unseen", action="store_false",
+                        help="leave out the unseen family's section (benchmarks/eval_unseen.py)")
+    parser.add_argument("--mocap-dir", type=Path, default=None,
+                        help="folder of the CMU BVH clips (default: $MARKERLESS_MOCAP_DIR, else ../shared/data/mocap/cmu)")
     args = parser.parse_args(argv)
+    use_mocap_dir(args.mocap_dir)
     t0 = time.perf_counter()
     command = "python benchmarks/reproduce_paper.py" + ("" if argv is None and len(sys.argv) == 1 else
                                                         " " + shlex.join(sys.argv[1:] if argv is None else argv))
@@ -1089,12 +1099,20 @@ def main(argv: list[str] | None = None) -> int:
     sequences = ensure_sequences(recipes, args.quick, log=lambda m: print("  " + m))
     root = cache_root() / "runs"
     root.mkdir(parents=True, exist_ok=True)
-    runner = Runner(sequences, recipes, root, fresh=args.fresh)
+    runner = Runner(sequences, {n: recipe_record(r, recipes.render)["hash"] for n, (r, _) in sequences.items()}, root,
+                    fresh=args.fresh)
     names = list(sequences)
     test = [n for n, (r, _) in sequences.items() if r.set == "test"]
     run_all(runner, plan, names, test, seeds)
     report = Report(runner, plan, seeds, args.quick, command, args.figures, args.doc)
     report.write(time.perf_counter() - t0)
+    if args.unseen:  # its own section after the test set's, from the same run cache (docs/unseen.md)
+        from eval_unseen import evaluate
+        from make_unseen import load_family
+        section = evaluate(load_family(), args.quick, seeds=seeds, fresh=args.fresh, command=command,
+                           outputs=(args.doc, args.figures), log=lambda m: print("  " + m))
+        with args.doc.open("a") as fh:
+            fh.write("\n" + section + "\n")
     print(f"wrote {args.doc} and figures in {args.figures} in {(time.perf_counter() - t0) / 60:.1f} min")
     for line in report.findings:
         print("  - " + line)
