@@ -38,6 +38,9 @@ from markerless.body.model import BodyModel
 from markerless.errors import InputError
 from markerless.joints import JOINT_INDEX
 
+OFFSET_REACH = 120.0
+"""How far (mm) a subject fit may move a joint offset (shoulders, hips) from the preset's."""
+
 RIDGE = 20.0
 """Weight (mm per radian) pulling rotations towards zero; small next to joint errors."""
 
@@ -167,10 +170,41 @@ def fit_poses(model: BodyModel, joints: np.ndarray, x0: np.ndarray | None = None
 # --- subject sizes ------------------------------------------------------------
 
 
+def _observed_tips(model: BodyModel) -> set[int]:
+    """Parts whose distal end an evaluation joint pins: a joint at the tip, or at the origin
+    of a child attached there (the elbow, at the forearm's origin, is the upper arm's tip)."""
+    at_origin = {k for k, tip in zip(model.joint_parts, model.joint_at_tip) if not tip}
+    observed = {k for k, tip in zip(model.joint_parts, model.joint_at_tip) if tip}
+    observed |= {p.parent for k, p in enumerate(model.parts) if p.offset is None and k in at_origin}
+    return observed
+
+
+def length_groups(model: BodyModel) -> np.ndarray:
+    """``(K,)`` int: the part whose length each part's length follows (itself if none).
+
+    Parts joined tip to tip with no evaluation joint between them (the spine model's
+    pelvis, abdomen and chest) cannot be told apart by the 15 joints: only their sum
+    is seen. Such a chain is scaled as one, each part keeping its share of the
+    preset's length; the group is named by its first part.
+    """
+    observed = _observed_tips(model)
+    group = np.arange(model.K)
+    for k, part in enumerate(model.parts):
+        if part.offset is None and part.parent not in observed and part.parent >= 0:
+            group[k] = group[part.parent]
+    return group
+
+
 def _size_layout(model: BodyModel) -> tuple[list[tuple[int, str, int]], np.ndarray]:
-    """Which sizes are free: (part, "length" | "offset", component) and their defaults."""
+    """Which sizes are free: (part, "length" | "offset", component) and their defaults.
+
+    A length is free where a joint pins the part's tip or a chain of unpinned parts
+    leads to one (:func:`length_groups`: one free length per chain, its first part's).
+    """
+    group = length_groups(model)
     used_tips = {k for k, tip in zip(model.joint_parts, model.joint_at_tip) if tip}
     used_tips |= {p.parent for p in model.parts if p.offset is None}
+    used_tips = {int(group[k]) for k in used_tips}
     layout, values = [], []
     for k, part in enumerate(model.parts):
         if part.mirror >= 0:
@@ -186,13 +220,16 @@ def _size_layout(model: BodyModel) -> tuple[list[tuple[int, str, int]], np.ndarr
 
 
 def _apply_sizes(model: BodyModel, layout, sizes: np.ndarray, radius_scale: float = 1.0) -> BodyModel:
-    lengths = np.array([p.length for p in model.parts])
+    preset = np.array([p.length for p in model.parts])
+    lengths = preset.copy()
     offsets = model.offsets.copy()
     for (k, what, c), v in zip(layout, sizes):
         if what == "length":
             lengths[k] = v
         else:
             offsets[k, c] = v
+    group = length_groups(model)
+    lengths = np.where(group == np.arange(model.K), lengths, preset * lengths[group] / preset[group])
     for k, part in enumerate(model.parts):
         if part.mirror >= 0:
             lengths[k] = lengths[part.mirror]
@@ -223,10 +260,14 @@ def fit_subject(model: BodyModel, joints: np.ndarray) -> FitResult:
         m = _apply_sizes(model, layout, z[D:])
         return _pose_residuals(m, z[None, :D], joints, rot, weights)[0]
 
-    lo = np.concatenate([model.lower, np.where(s0 != 0, np.minimum(0.5 * s0, 1.5 * s0), -400.0)])
-    hi = np.concatenate([model.upper, np.where(s0 != 0, np.maximum(0.5 * s0, 1.5 * s0), 400.0)])
     lengths_free = np.array([what == "length" for _, what, _ in layout])
-    lo[D:][lengths_free] = np.maximum(lo[D:][lengths_free], 20.0)
+    # Lengths within half and one and a half times the preset's; offsets within
+    # OFFSET_REACH mm of it or half its size, whichever is more (joint definitions
+    # differ between sources: CMU's pelvis sits 100 mm above the hip centres, a
+    # HumanEva-style one between them).
+    reach = np.maximum(0.5 * np.abs(s0), OFFSET_REACH)
+    lo = np.concatenate([model.lower, np.where(lengths_free, np.maximum(0.35 * s0, 20.0), s0 - reach)])
+    hi = np.concatenate([model.upper, np.where(lengths_free, 1.5 * s0, s0 + reach)])
     z0 = np.clip(np.concatenate([x0, s0]), lo + 1e-6, hi - 1e-6)
     # Sizes that no given joint depends on (the head's length without the head)
     # keep their preset values: nothing would hold them, and the solver would
