@@ -1,4 +1,4 @@
-"""Learn the per-degree-of-freedom step δ of the default body model from CMU motion.
+"""Learn the per-degree-of-freedom step δ of a body model from CMU motion.
 
 Dong & DeSouza (§2.1.1) set the quantisation step δ^i of each degree of freedom
 from the statistics of training motion; δ is also the noise of the dynamics
@@ -6,17 +6,17 @@ from the statistics of training motion; δ is also the noise of the dynamics
 
 1. reads the training clips (CMU BVH, via :func:`markerless.mocap.load_motion_joints`,
    resampled to the tracking rate of 60 fps);
-2. fits the default body model to each clip: the subject's sizes on frame 0
+2. fits the body model (``--body``, default ``default``) to each clip: the subject's sizes on frame 0
    (:func:`markerless.body.fit.fit_subject`), then the pose of every frame
    (:func:`markerless.body.fit.fit_poses`);
 3. learns δ = the standard deviation of the frame-to-frame changes of each degree
    of freedom, pooled over the clips (:func:`markerless.dynamics.learn_delta`,
    angles unwrapped, floored at 0.5° and 1 mm);
-4. writes ``src/markerless/data/delta_default.toml`` (or ``--out``).
+4. writes ``src/markerless/data/delta_<body>.toml`` (or ``--out``).
 
 Run from the repository root::
 
-    .venv/bin/python benchmarks/learn_delta.py [--clips 16_27 02_03 111_37] [--out FILE]
+    .venv/bin/python benchmarks/learn_delta.py [--body spine] [--clips 16_27 02_03 111_37] [--out FILE]
 
 The training clips (walk with a turn, run, wave) are kept apart from the clips
 used for evaluation (DESIGN.md §7: tune on one set, report on another).
@@ -37,7 +37,7 @@ from markerless.mocap import load_motion_joints, mocap_dir
 
 TRAIN_CLIPS = ("16_27", "02_03", "111_37")
 FPS = 60.0
-DEFAULT_OUT = Path(__file__).resolve().parents[1] / "src" / "markerless" / "data" / "delta_default.toml"
+DATA = Path(__file__).resolve().parents[1] / "src" / "markerless" / "data"
 
 
 HEADER = """δ (quantisation / noise step) of the {model!r} body model, per degree of freedom:
@@ -52,7 +52,9 @@ Written by: {command}"""
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--clips", nargs="+", default=list(TRAIN_CLIPS), help="CMU clip names (file stems)")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="TOML file to write")
+    parser.add_argument("--body", default="default", help="body-model preset (default: default)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="TOML file to write (default: src/markerless/data/delta_<body>.toml)")
     parser.add_argument("--mocap-dir", type=Path, default=None,
                         help="folder of the CMU BVH clips (default: $MARKERLESS_MOCAP_DIR, else ../shared/data/mocap/cmu)")
     args = parser.parse_args(argv)
@@ -61,7 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     if folder is None:
         print(MOCAP_MISSING, file=sys.stderr)
         return 2
-    model = load_preset("default")
+    model = load_preset(args.body)
+    out = args.out or DATA / f"delta_{args.body}.toml"
     motions = []
     for clip in args.clips:
         joints, fps = load_motion_joints(folder / f"{clip}.bvh", fps=FPS)
@@ -70,10 +73,10 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     delta = learn_delta_from_motions(model, motions)
     print(f"fitted and learned in {time.perf_counter() - t0:.1f} s")
-    command = "python benchmarks/learn_delta.py " + " ".join(["--clips", *args.clips])
+    command = "python benchmarks/learn_delta.py " + " ".join(["--body", args.body, "--clips", *args.clips])
     header = HEADER.format(model=model.name, fps=FPS, clips=", ".join(args.clips), command=command)
-    args.out.write_text(format_delta(model, delta, header))
-    print(f"wrote {args.out}")
+    out.write_text(format_delta(model, delta, header))
+    print(f"wrote {out}")
     for name, rot, value in zip(model.dof_names, model.is_rotation, delta):
         print(f"  {name:18s} {math.degrees(value) if rot else value:8.3f} {'deg' if rot else 'mm'}")
     return 0

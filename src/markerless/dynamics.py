@@ -76,8 +76,8 @@ __all__ = [
 MIN_DELTA_ROTATION = math.radians(0.5)
 #: Smallest δ learned for a translation (mm).
 MIN_DELTA_TRANSLATION = 1.0
-#: File name of the shipped δ of the default body model (in ``markerless.data``).
-DEFAULT_DELTA_FILE = "delta_default.toml"
+#: File name of the shipped δ of a body model (in ``markerless.data``), by the model's name.
+DEFAULT_DELTA_FILE = "delta_{model}.toml"
 
 
 # ------------------------------------------------------------------- checks
@@ -322,8 +322,8 @@ def load_delta(model: BodyModel, path: str | Path | None = None) -> NDArray[np.f
     The file holds one ``dof_name = value`` per degree of freedom (radians for
     rotations, mm for translations, as in the state); keys that are not
     degrees of freedom of ``model`` are ignored.  ``benchmarks/learn_delta.py``
-    writes such a file; the one for the default body model ships with the
-    package (``markerless/data/delta_default.toml``).
+    writes such a file; one per shipped body model ships with the package
+    (``markerless/data/delta_<model>.toml``).
 
     Parameters
     ----------
@@ -331,7 +331,7 @@ def load_delta(model: BodyModel, path: str | Path | None = None) -> NDArray[np.f
         The body model; its ``dof_names`` say which values to read and in
         which order.
     path:
-        The TOML file, or ``None`` for the shipped default.
+        The TOML file, or ``None`` for the one shipped for the model's preset.
 
     Returns
     -------
@@ -344,8 +344,12 @@ def load_delta(model: BodyModel, path: str | Path | None = None) -> NDArray[np.f
         model, or holds a value that is not a finite number > 0.
     """
     if path is None:
-        ref = resources.files("markerless.data").joinpath(DEFAULT_DELTA_FILE)
-        where: str | Path = f"markerless/data/{DEFAULT_DELTA_FILE}"
+        name = DEFAULT_DELTA_FILE.format(model=model.name)
+        ref = resources.files("markerless.data").joinpath(name)
+        where: str | Path = f"markerless/data/{name}"
+        if not ref.is_file():
+            raise InputError(f"no δ ships for body model {model.name!r}: learn one with `markerless learn-delta` "
+                             "and pass it with --delta", path=where)
         try:
             text = ref.read_text(encoding="utf-8")
         except OSError as exc:
