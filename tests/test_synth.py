@@ -246,7 +246,7 @@ def test_sequence_folder_contract(exact_seq, gait, rig2):
     assert [f for f, _ in seq.iter_frames()] == list(range(N_FRAMES))
 
     with np.load(exact_seq / STATES_FILE, allow_pickle=False) as npz:
-        model = load_preset("default").articulated()  # the person, with feet of its own
+        model = load_preset(SynthSettings().body).articulated()  # the person, with feet of its own
         assert npz["states"].shape == (N_FRAMES, model.D)
         assert tuple(npz["dof_names"]) == model.dof_names
         assert npz["residuals_mm"].shape == (N_FRAMES, 15) and npz["residuals_mm"].mean() < 15.0

@@ -116,6 +116,11 @@ class SynthSettings:
     image_format:
         ``"jpg"`` (default: JPEG quality 95, like a camera's compressed stream,
         about 10× smaller than PNG for noisy images) or ``"png"`` (lossless).
+    body:
+        The body-model preset the person is drawn from (fitted to the motion, then
+        given shapes of its own). The default, ``"spine"``, bends and twists its
+        torso with the motion, as people do; a rigid-torso person (``"default"``)
+        would favour a rigid-torso tracker.
     """
 
     image_noise: float = 3.0
@@ -126,6 +131,7 @@ class SynthSettings:
     shape_variation: float = 0.15
     seed: int = 0
     image_format: str = "jpg"
+    body: str = "spine"
 
     def __post_init__(self) -> None:
         if self.image_format not in ("jpg", "png"):
@@ -356,7 +362,8 @@ def synthesize(
     progress:
         Called as ``progress(frames_done, F)`` after every frame.
     model:
-        The body model whose sizes are fitted to the subject (default preset); its
+        The body model whose sizes are fitted to the subject (default: the preset
+        ``settings.body``); its
         shape-only parts (the feet) are left out, as the person has its own
         (:meth:`~markerless.body.model.BodyModel.articulated`).
     overwrite:
@@ -383,7 +390,7 @@ def synthesize(
     with SequenceWriter(out_dir, rig, name, fps, overwrite=overwrite,
                         image_format=settings.image_format) as writer, \
             JointsCsvWriter(writer.groundtruth_path) as groundtruth:
-        person = (load_preset("default") if model is None else model).articulated()  # it gets feet of its own
+        person = (load_preset(settings.body) if model is None else model).articulated()  # it gets feet of its own
         subject = fit_subject(person, joints[0])
         shape = random_shape(subject.model, rng, settings.shape_variation)
         appearance = random_appearance(rng)
