@@ -11,8 +11,8 @@ sequences, as docs/results.md pools them) and the per-sequence means. The test s
 never read, so that choices made here can be judged on it by reproduce_paper.py.
 
 Runs go to ``$MARKERLESS_CACHE/tune/<hash>/<sequence>_<seed>`` and are reused when complete;
-the hash covers the settings and the tracking code (``make_sequences.code_hash``), so a code
-change re-tracks. Two worker processes with one numba thread each, one run per core.
+the hash covers the settings, the tracking code (``make_sequences.code_hash``) and the renders'
+recipe hashes, so a code change or a re-render re-tracks. Two worker processes with one numba thread each, one run per core.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one
 
 import numpy as np  # noqa: E402
 
-from make_sequences import RECIPES, cache_root, code_hash, ensure_sequences, load_recipes  # noqa: E402
+from make_sequences import RECIPE_FILE, RECIPES, cache_root, code_hash, ensure_sequences, load_recipes  # noqa: E402
 
 
 def run_one(job: tuple[str, dict, str, int, str]) -> tuple[str, int, np.ndarray]:
@@ -60,9 +60,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--views", nargs="+", default=[], help="cameras (default: all 4)")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args(argv)
-    sequences = ensure_sequences(load_recipes(RECIPES), names=None, log=lambda m: print("  " + m, file=sys.stderr))
-    tuning = {n: folder for n, (recipe, folder) in sequences.items() if recipe.set == "tuning"}
-    code = code_hash()
+    recipes = load_recipes(RECIPES)
+    names = [s.name for s in recipes.sequences if s.set == "tuning"]
+    tuning = {n: folder for n, (_, folder) in
+              ensure_sequences(recipes, names=names, log=lambda m: print("  " + m, file=sys.stderr)).items()}
+    renders = {n: json.loads((Path(f) / RECIPE_FILE).read_text())["hash"] for n, f in tuning.items()}
+    code = code_hash() + json.dumps(renders, sort_keys=True)  # a re-rendered sequence is tracked again
     with ProcessPoolExecutor(args.workers) as pool:
         for text in args.settings:
             settings = {**json.loads(text), "views": args.views}
