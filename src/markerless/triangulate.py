@@ -626,6 +626,7 @@ def _labelled(straight: np.ndarray, crossed: np.ndarray, total: np.ndarray
     exchange &= confirmed[:, None]
     return exchange, np.where(exchange, exch - _DECIDE * total, keep).sum(axis=1)
 
+
 _TOP = 16
 """Hypotheses per left/right pair improved by local optimisation in :func:`fix_swaps`."""
 
@@ -636,6 +637,7 @@ _MIN_APART = 100.0
 def _too_close(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(...) True where points a, b (..., 3) are closer than ``_MIN_APART`` (NaN: False)."""
     return np.linalg.norm(a - b, axis=-1) < _MIN_APART
+
 
 _TORSO = (0, 3)
 """The shoulders' and the hips' pairs (LR_PAIRS order)."""
@@ -646,39 +648,6 @@ _PARENT_PAIR = {1: 0, 2: 1, 4: 3, 5: 4}
 _LIMB_ORDER = (1, 4, 2, 5)
 """Elbows, knees, wrists, ankles: each after the pair it hangs from."""
 
-
-def _labelled(straight: np.ndarray, crossed: np.ndarray, total: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """Which views exchange their labels, and the score, under either orientation.
-
-    ``straight, crossed (V, Hy, G)``: a view's support with its (left, right) on
-    the hypothesis' points (p, q), or on (q, p); ``total (V, 1, G)``: its pair's
-    confidence. Orientation o = 0 makes p the left point, o = 1 makes q.
-
-    Returns ``exchange (2 o, V, Hy, G)`` bool and ``score (2 o, Hy, G)``.
-    """
-    keep = np.stack([straight, crossed])  # (2 o, V, Hy, G): the labels as detected
-    exch = keep[::-1]  # ... and exchanged
-    exchange = (exch - _DECIDE * total > keep) & (exch > _AGREE * total)
-    # Two views must agree with the orientation as detected before any other is
-    # relabelled: two detections always fit the point made from them.
-    confirmed = (~exchange & (keep > _AGREE * total)).sum(axis=1) >= 2  # (2 o, Hy, G)
-    exchange &= confirmed[:, None]
-    return exchange, np.where(exchange, exch - _DECIDE * total, keep).sum(axis=1)
-
-_TOP = 16
-"""Hypotheses per left/right pair improved by local optimisation in :func:`fix_swaps`."""
-
-_MIN_APART = 100.0
-"""mm: a hypothesis of a left/right pair whose two points are closer explains nothing."""
-
-
-def _too_close(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(...) True where points a, b (..., 3) are closer than ``_MIN_APART`` (NaN: False)."""
-    return np.linalg.norm(a - b, axis=-1) < _MIN_APART
-
-_PARENT_PAIR = {1: 0, 2: 1, 4: 3, 5: 4}
-"""Left/right pair -> the pair its bones hang from (elbows on shoulders, ...; LR_PAIRS order)."""
 
 def select_people(rig: Rig, uv: SequenceOf[np.ndarray], conf: SequenceOf[np.ndarray], *,
                   threshold: float = DEFAULT_THRESHOLD
