@@ -337,7 +337,7 @@ def true_pose_overlap(folder: Path, views: list[str]) -> tuple[np.ndarray, np.nd
     sequence = open_sequence(folder)
     views = views or list(sequence.camera_names)
     rig = sequence.rig.subset(views)
-    model, _, _ = initial_subject(load_preset("default"), sequence)
+    model, _, _ = initial_subject(load_preset("default"), sequence.read_init_joints()[1])
     frames, truth = read_joints_csv(sequence.groundtruth_path)
     states = dict(zip(frames.tolist(), fit_poses(model, truth)))
     precision, recall = [], []

@@ -25,9 +25,9 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "stages": ("markerless.observe", "markerless.foreground_kernels", "markerless.outline", "markerless.kernels",
                "markerless.cuda_kernels", "markerless.likelihood", "markerless.filters", "markerless.mocap",
                "markerless.synth", "markerless.metrics", "markerless.export", "markerless.viz", "markerless.report",
-               "markerless.rerun_log", "markerless.triangulate"),
-    "runner": ("markerless.config", "markerless.track", "markerless.evaluate", "markerless.smooth",
-               "markerless.batch"),
+               "markerless.rerun_log", "markerless.triangulate", "markerless.initialise"),
+    "runner": ("markerless.config", "markerless.first_pose", "markerless.track", "markerless.evaluate",
+               "markerless.smooth", "markerless.batch"),
     "interface": ("markerless.cli",),
 }
 """Each layer's modules (a name stands for the module and everything under it), from the bottom up.

@@ -32,7 +32,7 @@ from markerless.config import TrackConfig, parse_assignments
 from markerless.errors import InputError
 from markerless.io.humaneva import MODES as IMPORT_MODES
 from markerless.io.units import UNIT_MM
-from markerless.schema import ANY, COUNT, NON_NEGATIVE, POSITIVE, Rule, choices, parse_value, settings_of
+from markerless.schema import ANY, CAMERA_NAMES, COUNT, NON_NEGATIVE, POSITIVE, Rule, choices, parse_value, settings_of
 from markerless.synth.sequence import MASK_MODES
 
 app = typer.Typer(
@@ -302,7 +302,7 @@ def _run_track(seq: Path, out: Path, config: TrackConfig, label: str, resume: bo
 
     try:
         result = track_sequence(seq, out, config, progress=report, resume=resume, collectors=collectors,
-                                started=started)
+                                started=started, say=lambda text: err_console.print(text, markup=False))
     finally:
         if task is not None:
             progress.stop()
@@ -366,6 +366,51 @@ def track(
     early = " (a frame could not be read: see the warning above)" if notes and tracked != asked else ""
     console.print(f"tracked {frames}{early}; wrote [bold]{escape(str(out))}[/]: joints3d.csv, angles.csv, "
                   "track.npz, motion.bvh, run.toml", highlight=False)
+
+
+@app.command("init")
+def init_command(
+    seq: Path = typer.Argument(..., help="Sequence folder (docs/conventions.md).", file_okay=False),
+    frame: int = option(0, "--frame", kind="int", rule=NON_NEGATIVE, help="The frame whose pose is found."),
+    out: Path | None = typer.Option(None, "--out", dir_okay=False,
+                                    help="CSV to write (default: SEQ/init_joints.csv, if the sequence has none)."),
+    views: str | None = option(None, "--views", kind="tuple[str, ...]", rule=CAMERA_NAMES,
+                               help="Cameras to use, e.g. C1,C2 (default: all; at least 2)."),
+    seed: int = option(0, "--seed", kind="int", rule=NON_NEGATIVE, help="Random seed of the search."),
+    body: str = option("default", "--body", kind="str", help="The body model preset."),
+    prior: list[Path] = typer.Option([], "--prior", dir_okay=False,
+                                     help="A BVH clip whose poses join the search's prior (repeatable)."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing output CSV."),
+) -> None:
+    """Find the person's pose at a frame from the images alone; writes init_joints.csv and an overlay to check it."""
+    from markerless.first_pose import find_first_pose, init_overlay, search_seed, write_init
+    from markerless.io.sequence import open_sequence
+    from markerless.mocap import load_motion_joints
+
+    with user_errors(), sequence_warnings():
+        sequence = open_sequence(seq)
+        target = seq / "init_joints.csv" if out is None else out
+        if target.exists() and not force:
+            raise InputError("exists; pass --force to replace it, or --out for another file", path=target,
+                             field="--out")
+        if frame >= sequence.n_frames:
+            raise InputError(f"the sequence has {sequence.n_frames} frames (0-{sequence.n_frames - 1})",
+                             path=seq, field="--frame")
+        names = views or sequence.camera_names
+        unknown = [v for v in names if v not in sequence.camera_names]
+        if unknown:
+            raise InputError(f"unknown cameras {unknown}; the sequence has {list(sequence.camera_names)}",
+                             path=seq / "calibration.toml", field="--views")
+        motions = tuple(load_motion_joints(p, fps=sequence.fps)[0] for p in prior)
+        config = TrackConfig(body=body, seed=seed)
+        pose, model, state = find_first_pose(sequence, frame, tuple(names), config, search_seed(seed), motions)
+        write_init(target, pose)
+        overlay = target.with_name(target.stem + "_overlay.png")
+        init_overlay(sequence, tuple(names), model, state, frame, overlay, f"agreement {pose.confidence:.2f}")
+    doubt = (" [yellow]The pose facing the other way scores almost as well: check the overlay; give the right "
+             "heading with init_joints.csv if it is wrong.[/]" if pose.ambiguous else "")
+    console.print(f"frame {frame}: silhouette agreement {pose.confidence:.2f}; wrote [bold]{escape(str(target))}[/] "
+                  f"and [bold]{escape(str(overlay))}[/].{doubt}", highlight=False)
 
 
 def _print_metrics(metrics) -> None:

@@ -1,8 +1,9 @@
 """The tracking runner: a sequence folder in, ``markerless track`` outputs out.
 
-Stages, in order (DESIGN.md §1): open and validate the sequence → fit the
-subject to ``init_joints.csv`` → build the likelihood and the filter → for each
-frame, observe (masks, edge maps) and step the filter → write the results.
+Stages, in order (DESIGN.md §1): open and validate the sequence → the first
+pose, from ``init_joints.csv`` or found from the images (:mod:`markerless.first_pose`)
+→ fit the subject to it → build the likelihood and the filter → for each frame,
+observe (masks, edge maps) and step the filter → write the results.
 
 Results are written as frames complete: ``joints3d.csv`` and ``angles.csv``
 gain one flushed row per frame, so an interrupted run keeps what it computed.
@@ -23,7 +24,7 @@ import re
 import shutil
 import time
 from collections.abc import Callable, Sequence as SequenceOf
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +35,8 @@ from markerless.config import TrackConfig, make_filter
 from markerless.dynamics import load_delta
 from markerless.errors import InputError
 from markerless.export import write_model_bvh
-from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter, read_joints_csv
+from markerless.first_pose import first_pose, write_init
+from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter
 from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
 from markerless.likelihood import FrameScore, make_likelihood
@@ -55,15 +57,9 @@ class TrackResult:
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)  # (F, ...) each
 
 
-def initial_subject(model: BodyModel, sequence: Sequence) -> tuple[BodyModel, np.ndarray, np.ndarray]:
-    """Fit the subject to the sequence's ``init_joints.csv``: (model, state (D,), residuals (J,))."""
-    if sequence.init_joints_path is None:
-        raise InputError("init_joints.csv is required to initialise the tracker", path=sequence.root)
-    _, joints = read_joints_csv(sequence.init_joints_path)
-    if len(joints) == 0:
-        raise InputError("no frame: the tracker is initialised from the joints of the first row",
-                         path=sequence.init_joints_path)
-    fit = _fit_subject_memo(model, np.ascontiguousarray(joints[0], dtype=np.float64).tobytes())
+def initial_subject(model: BodyModel, joints: np.ndarray) -> tuple[BodyModel, np.ndarray, np.ndarray]:
+    """Fit the subject to its first pose's joints (J, 3): (model, state (D,), residuals (J,))."""
+    fit = _fit_subject_memo(model, np.ascontiguousarray(joints, dtype=np.float64).tobytes())
     return fit.model, fit.state.copy(), fit.residuals.copy()
 
 
@@ -205,6 +201,7 @@ def track_sequence(
     resume: bool = False,
     collectors: SequenceOf[Callable[..., None]] = (),
     started: Callable[[int, int], None] | None = None,
+    say: Callable[[str], None] | None = None,
 ) -> TrackResult:
     """Track a sequence folder and write the outputs of DESIGN.md §5 into ``out``.
 
@@ -218,6 +215,8 @@ def track_sequence(
     is called once the sequence is open and checked and the run is set up, before
     frame ``first`` is tracked (``stop``: the frame it ends before): a progress bar
     shown from there on never stands empty above a message about bad input.
+    ``say(text)`` is told what the run decided on its own (a first pose found from
+    the images, because ``init_joints.csv`` has no row for the start frame).
     """
     seq_path, out = Path(seq_path), Path(out)
     sequence = open_sequence(seq_path)
@@ -227,16 +226,30 @@ def track_sequence(
         raise InputError(f"unknown cameras {unknown}; the sequence has {list(sequence.camera_names)}",
                          path=seq_path / "calibration.toml", field="views")
     rig = sequence.rig.subset(list(views))
-    model, state0, residuals = initial_subject(load_preset(config.body), sequence)
+    pose = first_pose(sequence, config, tuple(views))
+    if pose.source != "file" and say is not None:
+        where = "no init_joints.csv" if sequence.init_joints_path is None else \
+            f"init_joints.csv has no row for frame {config.start}"
+        if pose.source == "keypoints":
+            say(f"{where}: the first pose is triangulated from keypoints/ (mean confidence {pose.confidence:.2f})")
+        else:
+            doubt = "; the heading is ambiguous, check OUT/init_joints.csv" if pose.ambiguous else ""
+            say(f"{where}: found the first pose from the images (markerless init), silhouette agreement "
+                f"{pose.confidence:.2f}{doubt}")
+    model, state0, residuals = initial_subject(load_preset(config.body), pose.joints)
     delta = load_delta(model, config.delta_file or None) * config.delta_scale
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     flt = make_filter(config, model, delta, n_views=len(views))
     recorder = _Recorder(model)
-    extra = dict(init_residuals_mm=residuals, delta=delta, views=np.array(views), fps=np.array(float(sequence.fps)),
+    extra = dict(init_residuals_mm=residuals, init_frame=np.array(pose.frame), init_source=np.array(pose.source),
+                 init_confidence=np.array(pose.confidence), init_ambiguous=np.array(pose.ambiguous),
+                 delta=delta, views=np.array(views), fps=np.array(float(sequence.fps)),
                  likelihood_backend=np.array(likelihood.backend),
                  **subject_arrays(model, config.body))
 
     out.mkdir(parents=True, exist_ok=True)
+    fitted = np.where(np.isnan(pose.joints), joint_positions(model, state0[None])[0], pose.joints)
+    write_init(out / "init_joints.csv", replace(pose, joints=fitted))  # what the run started from
     if resume and (out / CHECKPOINT / "state.npz").is_file():
         rng = _resume(out, config, recorder, flt)
     else:

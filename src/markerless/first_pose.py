@@ -1,0 +1,211 @@
+"""The start of a run: the person's pose at its first frame, from ``init_joints.csv`` or from the images.
+
+A run starts at frame ``start``. Its pose comes, in this order of preference:
+
+1. from the sequence's ``init_joints.csv`` when the file holds a row for that
+   frame (checked for plausible units and placement, :func:`check_init_joints`);
+2. from the 2D keypoints of ``keypoints/<cam>/`` when two cameras or more have a
+   file for that frame, triangulated (:mod:`markerless.triangulate`); a joint that
+   fewer than two views agree on is left to the subject fit's preset;
+3. from the images, by the search of :mod:`markerless.initialise`
+   (:func:`find_first_pose`), which is also what ``markerless init`` runs and
+   writes down (:func:`write_init`: the joints with their frame and a confidence,
+   and an overlay to check them by eye).
+
+The search draws from its own generator, seeded from the run's seed, so a run
+that finds its first pose tracks with the same draws as one given that pose in a
+file, and the same seed finds the same pose bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from markerless.body import BodyModel, joint_positions, load_preset
+from markerless.cameras import Rig
+from markerless.config import TrackConfig
+from markerless.errors import InputError
+from markerless.initialise import (
+    AMBIGUOUS_MARGIN,
+    MOTION_FRAMES,
+    MOVING_MM,
+    InitSettings,
+    locate_person,
+    prior_states,
+    search_pose,
+    silhouette_dice,
+    sized_model,
+)
+from markerless.io.joints_csv import CsvRowWriter, read_joints_csv
+from markerless.io.sequence import Sequence
+from markerless.joints import CSV_COLUMNS, JOINT_INDEX
+from markerless.likelihood import FrameScore, make_likelihood
+from markerless.observe import iter_observations
+from markerless.outline import render_silhouettes
+
+__all__ = ["FirstPose", "check_init_joints", "find_first_pose", "first_pose", "search_seed", "write_init"]
+
+SEARCH_STREAM = 1
+"""The run's seed and this number seed the search's own generator (``default_rng([seed, 1])``)."""
+
+
+@dataclass(frozen=True)
+class FirstPose:
+    """The pose a run starts from.
+
+    frame: the frame it belongs to; joints: (15, 3) world mm (NaN: a joint the
+    keypoints miss); source: ``"file"`` (init_joints.csv), ``"keypoints"``
+    (triangulated) or ``"search"`` (found from the images); confidence: for a
+    search, the posed model's silhouette agreement with the frame (Dice, 0-1), for
+    keypoints their mean detector confidence, NaN for a file;
+    ambiguous: the best pose facing the other way scored within
+    :data:`~markerless.initialise.AMBIGUOUS_MARGIN` of it (the heading may be wrong).
+    """
+
+    frame: int
+    joints: NDArray[np.float64]
+    source: str
+    confidence: float = float("nan")
+    ambiguous: bool = False
+
+
+def search_seed(seed: int) -> np.random.Generator:
+    """The search's generator for a run of seed ``seed``: apart from the filter's."""
+    return np.random.default_rng([seed, SEARCH_STREAM])
+
+
+# ------------------------------------------------------------------ from the file
+
+
+def check_init_joints(joints: NDArray[np.float64], rig: Rig, path: Path, frame: int) -> None:
+    """Refuse joints (15, 3) whose scale or place cannot be right, naming the likely cause.
+
+    - A body smaller than 0.3 m or taller than 3 m (pelvis to head top and
+      ankles) is in the wrong units: 1.7 m written in metres spans 1.7 units.
+    - A pelvis that no camera sees (behind all of them or outside all their
+      images) is in another frame of reference or the wrong units.
+    """
+    span = float(np.linalg.norm(np.nanmax(joints, axis=0) - np.nanmin(joints, axis=0)))
+    if span < 300.0:
+        hint = " (metres? the file must be in mm)" if 0.3 < span < 3.0 else ""
+        raise InputError(f"the 15 joints span only {span:.3g} mm{hint}", path=path, frame=frame)
+    if span > 3000.0:
+        hint = " (cm? the file must be in mm)" if span < 30000.0 else ""
+        raise InputError(f"the 15 joints span {span:.3g} mm, more than a person{hint}", path=path, frame=frame)
+    pelvis = np.nanmean(joints[[JOINT_INDEX[n] for n in ("pelvis", "l_hip", "r_hip")]], axis=0)
+    uv = rig.project(pelvis[None])[:, 0]  # (V, 2)
+    seen = (rig.depth(pelvis[None])[:, 0] > 0) & (uv >= 0).all(axis=1) & (uv < rig.sizes).all(axis=1)
+    if not seen.any():
+        raise InputError(f"no camera sees the pelvis at {np.round(pelvis).tolist()} mm: the joints are not in "
+                         "the calibration's world (other axes, origin or units?)", path=path, frame=frame,
+                         field="pelvis")
+
+
+def _from_file(sequence: Sequence, frame: int, rig: Rig) -> FirstPose | None:
+    """The row of ``init_joints.csv`` for ``frame``, checked; None if there is no file or no such row."""
+    path = sequence.init_joints_path
+    if path is None:
+        return None
+    frames, joints = read_joints_csv(path)
+    rows = np.flatnonzero(frames == frame)
+    if len(rows) == 0:
+        return None
+    check_init_joints(joints[rows[0]], rig, path, frame)
+    return FirstPose(frame=frame, joints=joints[rows[0]], source="file")
+
+
+def _from_keypoints(sequence: Sequence, frame: int, views: tuple[str, ...]) -> FirstPose | None:
+    """The joints triangulated from the keypoint files of ``frame``; None with fewer than two such views."""
+    from markerless.triangulate import triangulate_sequence_frame
+
+    names = [v for v in views if sequence.has_keypoints(v) and sequence.read_keypoints(v, frame) is not None]
+    if len(names) < 2:
+        return None
+    tri = triangulate_sequence_frame(sequence, frame, names)
+    if np.isnan(tri.joints).all(axis=1).sum() > 5:  # the body is not there, whatever the files say
+        return None
+    check_init_joints(tri.joints, sequence.rig.subset(names), sequence.root / "keypoints", frame)
+    return FirstPose(frame=frame, joints=tri.joints, source="keypoints",
+                     confidence=float(np.nanmean(np.where(np.isnan(tri.joints[:, 0]), np.nan, tri.confidence))))
+
+
+# ------------------------------------------------------------------ from the images
+
+
+def _masks(sequence: Sequence, config: TrackConfig, views: tuple[str, ...], frame: int):
+    """The foreground of one frame, (V, H, W) bool, as the run would see it."""
+    for _, obs in iter_observations(sequence, config.observe_params, views, frame, frame + 1):
+        return obs
+    raise InputError(f"the sequence has no frame {frame}", path=sequence.root, frame=frame)
+
+
+def find_first_pose(sequence: Sequence, frame: int, views: tuple[str, ...], config: TrackConfig,
+                    rng: np.random.Generator, motions: tuple[NDArray[np.float64], ...] = (),
+                    settings: InitSettings = InitSettings()) -> tuple[FirstPose, BodyModel, NDArray[np.float64]]:
+    """The person's pose at ``frame`` from the images alone (:mod:`markerless.initialise`).
+
+    Returns the pose, the sized model it was found with and its state (D,).
+    ``motions``: extra prior clips, ``(F, 15, 3)`` joints each.
+    """
+    rig = sequence.rig.subset(list(views))
+    obs = _masks(sequence, config, views, frame)
+    blob = locate_person(rig, obs.masks, settings, frame=frame)
+    travel = None
+    later = frame + MOTION_FRAMES
+    if later < sequence.n_frames:
+        try:
+            moved = locate_person(rig, _masks(sequence, config, views, later).masks, settings).centre - blob.centre
+        except InputError:  # nobody found at the later frame: no direction of travel
+            moved = np.zeros(3)
+        if np.hypot(moved[0], moved[1]) > MOVING_MM:
+            travel = moved[:2] / np.hypot(moved[0], moved[1])
+    model = sized_model(load_preset(config.body), blob.top)
+    score = FrameScore(make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device), obs)
+    found = search_pose(score, model, prior_states(model, motions), blob.centre, rng, settings, travel)
+    iyaw = model.dof_index("root_yaw")
+    facing = np.cos(found.sector_states[:, iyaw] - found.state[iyaw])  # (S,) against the winner's heading
+    rivals = found.sector_scores[facing < 0]
+    ambiguous = bool(len(rivals)) and float(rivals.max()) > found.log_likelihood - AMBIGUOUS_MARGIN
+    dice = silhouette_dice(render_silhouettes(model, found.state, rig), obs.masks)
+    pose = FirstPose(frame=frame, joints=joint_positions(model, found.state[None])[0], source="search",
+                     confidence=dice, ambiguous=ambiguous)
+    return pose, model, found.state
+
+
+def first_pose(sequence: Sequence, config: TrackConfig, views: tuple[str, ...]) -> FirstPose:
+    """The pose at frame ``config.start``: the file's row for that frame, else the keypoints', else found
+    from the images (the module docstring's order)."""
+    rig = sequence.rig.subset(list(views))
+    pose = _from_file(sequence, config.start, rig) or _from_keypoints(sequence, config.start, views)
+    if pose is None:
+        pose = find_first_pose(sequence, config.start, views, config, search_seed(config.seed))[0]
+    return pose
+
+
+# ------------------------------------------------------------------ writing
+
+
+def write_init(path: Path, pose: FirstPose) -> None:
+    """``init_joints.csv``: the pose's row, with a last column ``confidence`` (readers ignore it)."""
+    with CsvRowWriter(path, [*CSV_COLUMNS, "confidence"], allow_nonfinite=True) as out:
+        out.write_row([pose.frame, *pose.joints.reshape(-1).tolist(), pose.confidence])
+
+
+def init_overlay(sequence: Sequence, views: tuple[str, ...], model: BodyModel, state: NDArray[np.float64],
+                 frame: int, path: Path, caption: str = "") -> None:
+    """An image to check a first pose by eye: the frame in every view, the posed model drawn on it.
+
+    state (D,) of ``model``; written as PNG to ``path``.
+    """
+    from markerless.viz import draw_overlay, overlay_geometry, tile_views
+
+    rig = sequence.rig.subset(list(views))
+    geo = overlay_geometry(model, np.asarray(state, float)[None], rig)
+    tiles = [draw_overlay(sequence.read_frame(name, frame), geo.polygons[v, 0], geo.joints2d[v, 0],
+                          text=f"{name}  frame {frame}  {caption}") for v, name in enumerate(views)]
+    cv2.imwrite(str(path), tile_views(tiles, width=1600))

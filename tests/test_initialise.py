@@ -1,0 +1,205 @@
+"""The first pose from the images: the visual hull, the search, the run's start and ``markerless init``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from markerless.body import joint_positions, load_preset
+from markerless.body.kinematics import standing_height
+from markerless.cameras import default_rig
+from markerless.cli import app
+from markerless.config import TrackConfig
+from markerless.errors import InputError
+from markerless.first_pose import check_init_joints, first_pose
+from markerless.initialise import (
+    InitSettings,
+    calibration_poses,
+    locate_person,
+    prior_states,
+    search_groups,
+    search_pose,
+    sized_model,
+)
+from markerless.io.joints_csv import read_csv_table, read_joints_csv, write_joints_csv
+from markerless.io.sequence import open_sequence
+from markerless.joints import JOINT_INDEX
+from markerless.mocap import motion_joints
+from markerless.outline import render_silhouettes
+from markerless.scoring import LikelihoodResult
+from markerless.synth.gait import gait_motion
+from markerless.synth.sequence import SynthSettings, synthesize
+from markerless.track import track_sequence
+
+SMALL = dict(coarse=40, fine=40, checkpoint_every=3)
+QUICK = InitSettings(headings=8, seeds=4, layers=3, particles=60, limb_draws=40, limb_rounds=1)
+
+
+@pytest.fixture(scope="module")
+def seq(tmp_path_factory) -> Path:
+    """Four views of a short walk with plates and exact masks."""
+    out = tmp_path_factory.mktemp("seq") / "walk"
+    joints = motion_joints(gait_motion(n_frames=20, fps=60.0))
+    synthesize(joints, 60.0, out, default_rig(4), SynthSettings(masks="exact", seed=5), name="walk",
+               rng=np.random.default_rng(5))
+    return out
+
+
+def _posed(model, heading: float, xy=(300.0, -200.0)) -> np.ndarray:
+    """A T-pose of ``model`` standing at ``xy`` facing ``heading`` (D,)."""
+    x = calibration_poses(model)[2].copy()
+    x[model.dof_index("root_tx")], x[model.dof_index("root_ty")] = xy
+    x[model.dof_index("root_yaw")] = heading
+    x[model.dof_index("root_tz")] = 0.0
+    low = joint_positions(model, x[None])[0][[JOINT_INDEX["l_ankle"], JOINT_INDEX["r_ankle"]], 2].min()
+    x[model.dof_index("root_tz")] = 70.0 - low
+    return x
+
+
+def test_the_hull_finds_a_person_where_he_stands():
+    model = load_preset("default")
+    rig = default_rig(4)
+    x = _posed(model, 0.7)
+    masks = render_silhouettes(model, x, rig)
+    blob = locate_person(rig, masks)
+    joints = joint_positions(model, x[None])[0]
+    assert np.hypot(*(blob.centre[:2] - joints[JOINT_INDEX["pelvis"], :2])) < 60.0
+    assert abs(blob.top - joints[JOINT_INDEX["head"], 2]) < 80.0  # the cone's top, not the joint, tops the hull
+
+
+def test_the_hull_needs_two_views_and_a_person():
+    rig = default_rig(4)
+    with pytest.raises(InputError, match="at least 2 views"):
+        locate_person(rig.subset(["C1"]), np.ones((1, 480, 640), bool))
+    with pytest.raises(InputError, match="no person found"):
+        locate_person(rig, np.zeros((4, 480, 640), bool), frame=7)
+
+
+def test_sized_model_stands_as_tall_as_asked():
+    model = sized_model(load_preset("default"), 1500.0)
+    assert standing_height(model) == pytest.approx(0.961 * 1500.0)
+
+
+def test_the_limb_groups_add_each_forearm_with_its_upper_arms_twist():
+    model = load_preset("default")
+    groups = search_groups(model, ("l_uarm",))
+    names = [[model.dof_names[i] for i in np.flatnonzero(g)] for g in groups]
+    assert names == [["l_shoulder_flex", "l_shoulder_abd", "l_shoulder_rot", "l_elbow_flex"],
+                     ["l_shoulder_rot", "l_elbow_flex"]]
+
+
+def test_the_prior_stands_at_the_origin_facing_ahead():
+    model = load_preset("default")
+    prior = prior_states(model, n_gait=10, per_clip=10)
+    assert prior.shape == (3 + 10, model.D)
+    for name in ("root_tx", "root_ty", "root_tz", "root_yaw"):
+        assert np.all(prior[:, model.dof_index(name)] == 0.0)
+    assert np.rad2deg(prior[2, model.dof_index("l_shoulder_abd")]) == pytest.approx(90.0)
+
+
+def test_the_search_finds_heading_and_raised_arms_on_any_score():
+    """The search machinery alone, on a score that only knows where the target's joints are."""
+    model = load_preset("default")
+    target = joint_positions(model, _posed(model, 2.2)[None])[0]
+
+    def score(states):
+        err = ((joint_positions(model, states) - target) ** 2).sum(axis=-1)  # (N, J)
+        parts = np.zeros((len(states), model.K))
+        parts[:, 0] = -err.sum(axis=1) / (2 * 40.0**2)
+        return LikelihoodResult(total=parts.sum(axis=1), parts=parts)
+
+    prior = prior_states(model, n_gait=8, per_clip=8)[[0, 1, 5]]  # no T-pose among them
+    found = search_pose(score, model, prior, np.r_[300.0, -200.0, 900.0], np.random.default_rng(0),
+                        InitSettings(headings=8, seeds=3, layers=4, particles=80, limb_draws=80, limb_rounds=2))
+    err = np.linalg.norm(joint_positions(model, found.state[None])[0] - target, axis=1)
+    assert err.mean() < 40.0
+    assert found.sector_scores[0] == found.log_likelihood == max(found.sector_scores)
+
+
+def test_travel_picks_the_heading_that_walks_forwards():
+    model = load_preset("default")
+    # A score that cannot tell front from back: it sees only the joints' heights and the pelvis.
+    target = joint_positions(model, _posed(model, 0.0)[None])[0]
+
+    def score(states):
+        j = joint_positions(model, states)
+        err = (j[..., 2] - target[:, 2]) ** 2 + ((j[:, 0, :2] - target[0, :2]) ** 2).sum(-1)[:, None]
+        parts = np.zeros((len(states), model.K))
+        parts[:, 0] = -err.sum(axis=1) / (2 * 40.0**2)
+        return LikelihoodResult(total=parts.sum(axis=1), parts=parts)
+
+    prior = calibration_poses(model)
+    for travel in (np.r_[1.0, 0.0], np.r_[-1.0, 0.0]):
+        found = search_pose(score, model, prior, np.r_[300.0, -200.0, 900.0], np.random.default_rng(1), QUICK, travel)
+        yaw = found.state[model.dof_index("root_yaw")]
+        assert np.cos(yaw) * travel[0] > 0
+
+
+def test_init_joints_in_metres_or_out_of_view_are_named_errors(tmp_path):
+    rig = default_rig(4)
+    joints = joint_positions(load_preset("default"), _posed(load_preset("default"), 0.0)[None])[0]
+    check_init_joints(joints, rig, tmp_path / "init_joints.csv", 0)  # fine
+    with pytest.raises(InputError, match="metres"):
+        check_init_joints(joints / 1000.0, rig, tmp_path / "init_joints.csv", 0)
+    with pytest.raises(InputError, match="no camera sees the pelvis"):
+        check_init_joints(joints + [0.0, 0.0, -20000.0], rig, tmp_path / "init_joints.csv", 0)
+
+
+def test_the_run_starts_at_its_start_frame(seq, tmp_path):
+    """--start N takes the file's row for frame N, and searches where the file has none."""
+    sequence = open_sequence(seq)
+    _, truth = read_joints_csv(seq / "groundtruth.csv")
+    folder = tmp_path / "seq"
+    import shutil
+
+    shutil.copytree(seq, folder)
+    write_joints_csv(folder / "init_joints.csv", truth[[0, 10]], [0, 10])
+    sequence = open_sequence(folder)
+    pose = first_pose(sequence, TrackConfig(start=10), sequence.camera_names)
+    assert pose.source == "file" and pose.frame == 10
+    np.testing.assert_array_equal(pose.joints, truth[10])
+    write_joints_csv(folder / "init_joints.csv", truth[[0]], [0])
+    pose = first_pose(open_sequence(folder), TrackConfig(start=10), sequence.camera_names)
+    assert pose.source == "search" and pose.frame == 10 and 0 < pose.confidence <= 1
+
+
+def test_track_without_init_joints_finds_the_first_pose(seq, tmp_path):
+    folder = tmp_path / "seq"
+    import shutil
+
+    shutil.copytree(seq, folder)
+    (folder / "init_joints.csv").unlink()
+    said = []
+    out = tmp_path / "out"
+    result = track_sequence(folder, out, TrackConfig(**SMALL, stop=6), say=said.append)
+    assert len(said) == 1 and "found the first pose from the images" in said[0]
+    with np.load(out / "track.npz") as npz:
+        assert str(npz["init_source"]) == "search" and int(npz["init_frame"]) == 0
+        assert 0 < float(npz["init_confidence"]) <= 1
+    frames, joints = read_joints_csv(out / "init_joints.csv")
+    assert frames.tolist() == [0] and np.isfinite(joints).all()
+    _, conf = read_csv_table(out / "init_joints.csv", ["confidence"])
+    assert conf[0, 0] == pytest.approx(float(np.load(out / "track.npz")["init_confidence"]))
+    _, truth = read_joints_csv(folder / "groundtruth.csv")
+    assert np.linalg.norm(result.joints3d - truth[:6], axis=2).mean() < 150.0  # a walker found, not a lost one
+    # the same seed finds the same first pose, and tracks the same
+    again = track_sequence(folder, tmp_path / "again", TrackConfig(**SMALL, stop=6))
+    np.testing.assert_array_equal(again.joints3d, result.joints3d)
+
+
+def test_markerless_init_writes_the_pose_and_an_overlay(seq, tmp_path):
+    runner = CliRunner()
+    target = tmp_path / "init.csv"
+    res = runner.invoke(app, ["init", str(seq), "--frame", "3", "--out", str(target)])
+    assert res.exit_code == 0, res.output
+    frames, joints = read_joints_csv(target)
+    assert frames.tolist() == [3] and joints.shape == (1, 15, 3)
+    assert (tmp_path / "init_overlay.png").stat().st_size > 1000
+    assert "silhouette agreement" in res.output
+    again = runner.invoke(app, ["init", str(seq), "--out", str(target)])
+    assert again.exit_code != 0 and "--force" in again.output
+    past = runner.invoke(app, ["init", str(seq), "--frame", "99", "--out", str(tmp_path / "x.csv")])
+    assert past.exit_code != 0 and "20 frames" in past.output
