@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import multiprocessing
 import json
 import os
 import sys
@@ -66,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
               ensure_sequences(recipes, names=names, log=lambda m: print("  " + m, file=sys.stderr)).items()}
     renders = {n: json.loads((Path(f) / RECIPE_FILE).read_text())["hash"] for n, f in tuning.items()}
     code = code_hash() + json.dumps(renders, sort_keys=True)  # a re-rendered sequence is tracked again
-    with ProcessPoolExecutor(args.workers) as pool:
+    # spawn, not fork: rendering above may have started numba's OpenMP threads, which a fork cannot copy
+    with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         for text in args.settings:
             settings = {**json.loads(text), "views": args.views}
             root = runs_root(settings, code)
