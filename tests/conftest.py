@@ -65,3 +65,17 @@ def cmu_clips(cmu_dir: Path) -> list[Path]:
     if not clips:
         pytest.skip(MOCAP_MISSING.format(what=f"no .bvh file in {cmu_dir}"))
     return clips
+
+
+REAL_MISSING = "no real recording ({what}): put shared/data/real/pose2sim-static beside the checkout"
+"""The skip message of the tests that need the shared real 4-camera recording."""
+
+
+@pytest.fixture
+def real_recording() -> Path:
+    """The shared real 4-camera recording (``shared/data/real/pose2sim-static``); skips where it is absent."""
+    for above in Path(__file__).resolve().parents:
+        folder = above / "shared" / "data" / "real" / "pose2sim-static"
+        if folder.is_dir():
+            return folder
+    pytest.skip(REAL_MISSING.format(what="shared/data/real/pose2sim-static not found"))

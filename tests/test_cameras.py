@@ -20,9 +20,10 @@ from markerless.cameras import (
     default_rig,
     look_at,
     project_points,
+    rig_findings,
     world_to_camera,
 )
-from markerless.errors import InputError
+from markerless.errors import InputError, InputWarning
 from markerless.io.calibration import (
     format_calibration,
     load_calibration,
@@ -261,7 +262,7 @@ def test_calibration_round_trip_is_exact(rig: Rig, tmp_path: Path, units: str) -
 def test_any_translation_round_trips_exactly(t: list[float], units: str) -> None:
     cam = Camera("A", (640, 480), np.eye(3), np.zeros(5), np.zeros(3), t)
     text = format_calibration(Rig((cam,)), units=units)
-    back = parse_calibration(tomllib.loads(text, parse_float=Decimal))
+    back = parse_calibration(tomllib.loads(text, parse_float=Decimal), check=False)  # any t, even implausible
     np.testing.assert_array_equal(back.t[0], cam.tvec)
     assert np.array_equal(np.signbit(back.t[0]), np.signbit(cam.tvec))  # even -0.0
 
@@ -318,7 +319,7 @@ def test_load_aniposelib_example(tmp_path: Path) -> None:
 def test_metres_are_converted_to_mm(tmp_path: Path) -> None:
     path = tmp_path / "calibration.toml"
     path.write_text(ANIPOSE_EXAMPLE.replace("adjusted = false", 'units = "m"'))
-    rig = load_calibration(path)
+    rig = load_calibration(path, check=False)  # a rig in mm read as metres: km apart (refused when checked)
     np.testing.assert_array_equal(rig.t[0], [10500.0, -20000.0, 3000250.0])
     np.testing.assert_array_equal(rig.t[1], [-100000.0, 50000.0, 4000000.0])
 
@@ -393,8 +394,8 @@ def test_calibration_without_cameras_or_file(tmp_path: Path) -> None:
 
 
 def write_easymocap(rig: Rig, folder: Path, *, sizes: bool = True, rot: bool = True,
-                    rvec: bool = True, skip: str | None = None) -> tuple[Path, Path]:
-    """intri.yml / extri.yml in EasyMocap's layout, written with cv2.FileStorage (T in m)."""
+                    rvec: bool = True, skip: str | None = None, scale: float = 1e-3) -> tuple[Path, Path]:
+    """intri.yml / extri.yml in EasyMocap's layout, written with cv2.FileStorage (T in m: mm × ``scale``)."""
     intri, extri = folder / "intri.yml", folder / "extri.yml"
     for path, part in ((intri, "intri"), (extri, "extri")):
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
@@ -404,7 +405,7 @@ def write_easymocap(rig: Rig, folder: Path, *, sizes: bool = True, rot: bool = T
         fs.endWriteStruct()
         for cam in rig:
             entries = ({f"K_{cam.name}": cam.K, f"dist_{cam.name}": cam.dist[None]}
-                       if part == "intri" else {f"T_{cam.name}": cam.tvec[:, None] / 1000.0})
+                       if part == "intri" else {f"T_{cam.name}": cam.tvec[:, None] * scale})
             if part == "extri" and rvec:
                 entries[f"R_{cam.name}"] = cam.rvec[:, None]
             if part == "extri" and rot:
@@ -445,7 +446,7 @@ def test_easymocap_size_argument(rig: Rig, tmp_path: Path) -> None:
     intri, extri = write_easymocap(rig, tmp_path, sizes=False)
     with pytest.raises(InputError, match="pass size"):
         load_easymocap(intri, extri)
-    loaded = load_easymocap(intri, extri, size=(640, 480))
+    loaded = load_easymocap(intri, extri, size=(640, 480), check=False)  # principal points outside 640x480
     np.testing.assert_array_equal(loaded.sizes, np.tile([640, 480], (5, 1)))
     per_camera = {cam.name: cam.size for cam in rig}
     assert_same_rig(load_easymocap(intri, extri, size=per_camera), rig)
@@ -456,7 +457,7 @@ def test_easymocap_size_argument(rig: Rig, tmp_path: Path) -> None:
 
 def test_easymocap_units_mm(rig: Rig, tmp_path: Path) -> None:
     intri, extri = write_easymocap(rig, tmp_path)
-    np.testing.assert_allclose(load_easymocap(intri, extri, units="mm").t, rig.t / 1000.0,
+    np.testing.assert_allclose(load_easymocap(intri, extri, units="mm", check=False).t, rig.t / 1000.0,
                                rtol=1e-15)
 
 
@@ -574,3 +575,114 @@ def test_easymocap_bad_files(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="field 'names'"):
         load_easymocap(empty, empty)
 
+
+
+# ---------------------------------------------------------------- plausibility
+
+
+def _cal_text(rig: Rig, units: str | None) -> str:
+    """calibration.toml of a rig whose translations are written in ``units`` (None: metres, no [metadata])."""
+    text = format_calibration(rig, units="m" if units is None else units)
+    return text.replace('[metadata]\nunits = "m"\n', "") if units is None else text
+
+
+def test_real_looking_rigs_are_plausible(real_recording: Path, rig: Rig, tmp_path: Path) -> None:
+    """The shared real recording's calibration, default rigs, a HumanEva-I camera and random rigs: no finding."""
+    import warnings
+
+    from markerless.io.humaneva import parse_cal
+    from test_humaneva import CAL_TEXT
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", InputWarning)
+        real = load_calibration(real_recording / "calibration.toml")
+        (tmp_path / "anipose.toml").write_text(ANIPOSE_EXAMPLE)
+        rigs = [real, rig, load_calibration(tmp_path / "anipose.toml"), Rig((parse_cal(CAL_TEXT, "C1", (640, 480)),)),
+                *(default_rig(n) for n in (1, 2, 4, 7)), default_rig(2, size=(64, 48))]
+    for r in rigs:
+        assert rig_findings(r) == [], r.names
+
+
+def test_metres_without_units_are_refused_naming_the_cause(real_recording: Path, tmp_path: Path) -> None:
+    """The real rig written in metres: refused without [metadata] units, or with units = "mm"; read with "m"."""
+    real = load_calibration(real_recording / "calibration.toml")
+    path = tmp_path / "calibration.toml"
+    path.write_text(_cal_text(real, None))
+    with pytest.raises(InputError) as err:
+        load_calibration(path)
+    assert str(err.value) == (f"{path}, field 'metadata.units': the cameras lie within 6.69 mm of each other "
+                              "(cam02 to cam04); a rig that sees a whole person spans metres: looks like metres: "
+                              'add [metadata] units = "m"')
+    path.write_text(_cal_text(real, "m").replace('units = "m"', 'units = "mm"'))
+    with pytest.raises(InputError, match='looks like metres, but \\[metadata\\] says units = "mm"'):
+        load_calibration(path)
+    path.write_text(_cal_text(real, "m"))
+    np.testing.assert_allclose(load_calibration(path).t, real.t, rtol=1e-12)
+    # ... and millimetres said to be metres: kilometres apart
+    path.write_text(_cal_text(real, "mm").replace('units = "mm"', 'units = "m"'))
+    with pytest.raises(InputError, match='6.69 km of each other .*looks like millimetres, but .* units = "m"'):
+        load_calibration(path)
+
+
+def _with_camera(rig: Rig, i: int, **change) -> Rig:
+    cam = rig[i]
+    values = dict(name=cam.name, size=cam.size, K=cam.K, dist=cam.dist, rvec=cam.rvec, tvec=cam.tvec) | change
+    return Rig(tuple(Camera(**values) if v == i else c for v, c in enumerate(rig)))
+
+
+def _K(fx: float, cx: float, cy: float, fy: float | None = None) -> np.ndarray:
+    return np.array([[fx, 0.0, cx], [0.0, fx if fy is None else fy, cy], [0.0, 0.0, 1.0]])
+
+
+@pytest.mark.parametrize("change, fatal, words", [
+    (dict(K=_K(1500.0, 959.5, 539.5)), True,
+     "principal point (959.5, 539.5) lies outside the 640x480 image; was the camera calibrated at another "
+     "resolution (about 1920x1080)?"),
+    (dict(K=_K(8.0, 319.5, 239.5)), True, "fx = 8 px gives the 640 px wide image a 177° field of view; a focal "
+                                          "length in mm"),
+    (dict(K=_K(1.2, 0.5, 0.4)), True, "K = [[1.2, 0, 0.5], [0, 1.2, 0.4], [0, 0, 1]] looks normalised"),
+    (dict(K=_K(80.0, 319.5, 239.5)), False, "a 152° field of view"),
+    (dict(K=_K(20000.0, 319.5, 239.5)), False, "a 1.8° field of view"),
+    (dict(K=_K(417.0, 500.0, 239.5)), False, "principal point (500.0, 239.5) is far from the centre"),
+    (dict(K=_K(417.0, 319.5, 239.5, fy=520.0)), False, "differ by 25%"),
+])
+def test_implausible_intrinsics(change: dict, fatal: bool, words: str, tmp_path: Path) -> None:
+    """Principal point and focal lengths against the image size: an error where impossible, else a warning."""
+    rig = _with_camera(default_rig(3), 1, **change)
+    finding, = rig_findings(rig)
+    assert (finding.fatal, finding.camera, finding.entry) == (fatal, "C2", "matrix") and words in finding.message
+    path = tmp_path / "calibration.toml"
+    path.write_text(format_calibration(rig))
+    if fatal:
+        with pytest.raises(InputError, match=f"^{path}, camera 'C2', field 'cam_1.matrix': "):
+            load_calibration(path)
+    else:
+        with pytest.warns(InputWarning, match=f"^{path}, camera 'C2', field 'cam_1.matrix': ") as caught:
+            assert load_calibration(path).names == ("C1", "C2", "C3")
+        assert len(caught) == 1
+
+
+def test_unusual_rig_spans_warn(tmp_path: Path) -> None:
+    """A stereo pair 12 cm apart, or a rig 300 m wide, is unusual (a warning); 2 cameras at one point are refused."""
+    rig = default_rig(2)
+    near = _with_camera(rig, 1, rvec=rig[0].rvec, tvec=rig[0].tvec + [120.0, 0.0, 0.0])
+    far = Rig(tuple(_with_camera(rig, v, tvec=rig[v].tvec * 60).cameras[v] for v in range(2)))
+    same = _with_camera(rig, 1, rvec=rig[0].rvec, tvec=rig[0].tvec)
+    (warn_near,), (warn_far,), (error,) = rig_findings(near), rig_findings(far), rig_findings(same)
+    assert not warn_near.fatal and warn_near.message.startswith("the cameras lie within 120 mm of each other (C1 to C2)")
+    assert not warn_far.fatal and "420 m of each other" in warn_far.message and warn_far.cause == "millimetres"
+    assert error.fatal and error.message.startswith("the cameras lie within 0 mm") and error.cause == "metres"
+    one = Rig((Camera("C1", (640, 480), rig[0].K, np.zeros(5), np.zeros(3), np.zeros(3)),))
+    assert rig_findings(one) == []  # one camera at the origin: the world is its frame
+    path = tmp_path / "calibration.toml"
+    path.write_text(format_calibration(near))
+    with pytest.warns(InputWarning, match="field 'metadata.units': the cameras lie within 120 mm"):
+        load_calibration(path)
+
+
+def test_easymocap_in_millimetres_is_refused(rig: Rig, tmp_path: Path) -> None:
+    intri, extri = write_easymocap(rig, tmp_path, scale=1.0)  # T in mm, where EasyMocap writes metres
+    with pytest.raises(InputError, match=f"^{extri}, field 'T_\\*': the cameras lie within .* km .*load with "
+                                         'units="mm"'):
+        load_easymocap(intri, extri)
+    assert_same_rig(load_easymocap(intri, extri, units="mm"), rig)

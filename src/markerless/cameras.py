@@ -59,6 +59,17 @@ Reading and writing them (``calibration.toml``, EasyMocap's YAML) is
 :mod:`markerless.io.calibration`; the checks of a camera's values that both
 use are here (:func:`check_numbers`, :func:`check_image_size`, ...).
 
+Is the calibration plausible?
+-----------------------------
+A calibration can be well-formed and still wrong: translations in metres read
+as millimetres (a 3.7 m rig becomes 3.7 mm), a camera matrix from another
+image resolution, focal lengths in mm instead of pixels. :func:`rig_findings`
+compares the rig with what a camera that sees a whole person must be, and names
+the likely cause; the calibration readers raise its errors and warn of the rest::
+
+    >>> [f.message for f in rig_findings(default_rig(4))]
+    []
+
 Synthetic rigs
 --------------
 :func:`look_at` builds the pose of a camera that looks from ``eye`` at
@@ -117,6 +128,8 @@ __all__ = [
     "rotation_matrix",
     "rotation_vector",
     "show_numbers",
+    "Finding",
+    "rig_findings",
 ]
 
 UNITS: dict[str, int] = {"mm": 0, "m": 3}
@@ -610,6 +623,141 @@ class Rig:
     def project(self, X: np.ndarray) -> np.ndarray:
         """World points ``(..., 3)`` mm -> pixels ``(V, ..., 2)`` in every view."""
         return project_points(X, self.R, self.t, self.K, self.dist)
+
+
+# --------------------------------------------------------------------------
+# Plausibility
+# --------------------------------------------------------------------------
+
+RIG_SPAN_MM: tuple[float, float, float, float] = (30.0, 300.0, 200_000.0, 2_000_000.0)
+"""Limits of a rig's span (mm): an error below the first and above the last, a warning
+below the second and above the third. The span is the largest distance between two
+cameras (for one camera: its distance from the world origin). A rig that sees a whole
+person spans metres (the shared Pose2Sim recording: 2.9-6.7 m between cameras;
+:func:`default_rig`'s 4 cameras: 4.9-7.0 m; a HumanEva-I camera stands 5.7 m from the
+origin); a rig in metres read as millimetres spans a few mm, one in mm read as metres
+kilometres."""
+
+FOV_DEG: tuple[float, float, float, float] = (0.05, 3.0, 150.0, 170.0)
+"""Limits of a camera's horizontal field of view, ``2 atan(W / 2 fx)`` in degrees: an
+error below the first and above the last, a warning below the second and above the
+third. Rectilinear lenses span about 5-120°; 170° or more is a fisheye (another
+distortion model) or a focal length that is not in pixels (mm, or a normalised K)."""
+
+CENTRE_OFFSET = 0.25
+"""A principal point further than this fraction of the image's width (height) from
+its centre is unusual (a warning); one outside the image is an error."""
+
+ASPECT_TOLERANCE = 0.1
+"""|fy / fx - 1| above this is unusual (a warning): pixels are square to a percent or so."""
+
+
+@dataclass(frozen=True)
+class Finding:
+    """Something implausible about a rig (:func:`rig_findings`).
+
+    Attributes
+    ----------
+    fatal:
+        True where the calibration cannot be right (an error), False where it is
+        only unusual (a warning).
+    message:
+        What is wrong and the likely cause, in plain words.
+    camera:
+        The camera, or None for the whole rig.
+    entry:
+        Which value: ``"translation"``, ``"matrix"`` or ``"size"``.
+    cause:
+        ``"metres"`` (translations that look like metres read as mm),
+        ``"millimetres"`` (the reverse), or None; a reader adds how to say the
+        units in its own format.
+    """
+
+    fatal: bool
+    message: str
+    camera: str | None = None
+    entry: str = "translation"
+    cause: str | None = None
+
+
+def _rig_span(rig: Rig) -> tuple[float, str]:
+    """The rig's span in mm and what it measures (see :data:`RIG_SPAN_MM`)."""
+    centres = rig.centers  # (V, 3) mm
+    if len(rig) == 1:
+        return float(np.linalg.norm(centres[0])), f"camera {rig.names[0]!r} is {{}} from the world origin"
+    gaps = np.linalg.norm(centres[:, None] - centres[None], axis=-1)  # (V, V)
+    i, j = np.unravel_index(np.argmax(gaps), gaps.shape)
+    return float(gaps[i, j]), f"the cameras lie within {{}} of each other ({rig.names[i]} to {rig.names[j]})"
+
+
+def _length(mm: float) -> str:
+    return f"{mm:.3g} mm" if mm < 1000 else f"{mm / 1000:.3g} m" if mm < 1e6 else f"{mm / 1e6:.3g} km"
+
+
+def rig_findings(rig: Rig) -> list[Finding]:
+    """What is implausible about a rig: its span, and each camera's principal point and focal lengths.
+
+    Parameters
+    ----------
+    rig : Rig
+        V cameras, translations in mm.
+
+    Returns
+    -------
+    list of Finding
+        Errors (``fatal``) and warnings, the rig's first, then camera by camera;
+        empty for a rig like HumanEva's, the shared Pose2Sim recording's or
+        :func:`default_rig`. Thresholds: :data:`RIG_SPAN_MM`, :data:`FOV_DEG`,
+        :data:`CENTRE_OFFSET`, :data:`ASPECT_TOLERANCE`.
+    """
+    with np.errstate(all="ignore"):  # huge or tiny numbers give inf / 0 here, which the limits then judge
+        return _findings(rig)
+
+
+def _findings(rig: Rig) -> list[Finding]:
+    found: list[Finding] = []
+    span, what = _rig_span(rig)
+    lo_err, lo_warn, hi_warn, hi_err = RIG_SPAN_MM
+    if np.isnan(span):
+        span = np.inf  # an overflow in -R.T @ t: astronomically far
+    if len(rig) > 1 or span > 0:  # one camera at the origin: the world is its frame, nothing to tell
+        if span < lo_warn:
+            found.append(Finding(span < lo_err, what.format(_length(span)) + "; a rig that sees a whole person "
+                                 "spans metres", cause="metres"))
+        elif span > hi_warn:
+            found.append(Finding(span > hi_err, what.format(_length(span)) + "; a rig that sees a person "
+                                 "spans metres", cause="millimetres"))
+    for cam in rig:
+        (w, h), K = cam.size, cam.K
+        fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+        size = f"{w}x{h}"
+        fov = float(np.degrees(2 * np.arctan2(w / 2, fx)))
+        a, b, c, d = FOV_DEG
+        if fov > d and cx <= 1 and cy <= 1:
+            found.append(Finding(True, f"K = [[{fx:.4g}, 0, {cx:.4g}], [0, {fy:.4g}, {cy:.4g}], [0, 0, 1]] looks "
+                                 "normalised (divided by the image size); calibration.toml wants pixels",
+                                 cam.name, "matrix"))
+            continue
+        if not (-0.5 <= cx <= w - 0.5 and -0.5 <= cy <= h - 0.5):
+            found.append(Finding(True, f"the principal point ({cx:.1f}, {cy:.1f}) lies outside the {size} image; was "
+                                 f"the camera calibrated at another resolution (about {2 * cx + 1:.0f}x"
+                                 f"{2 * cy + 1:.0f})? scale K to the images' size", cam.name, "matrix"))
+            continue
+        if abs(cx - (w - 1) / 2) > CENTRE_OFFSET * w or abs(cy - (h - 1) / 2) > CENTRE_OFFSET * h:
+            found.append(Finding(False, f"the principal point ({cx:.1f}, {cy:.1f}) is far from the centre of the "
+                                 f"{size} image (calibrated at another resolution, or the image cropped?)",
+                                 cam.name, "matrix"))
+        if fov > c:
+            found.append(Finding(fov > d, f"fx = {fx:.4g} px gives the {w} px wide image a {fov:.0f}° field of view; "
+                                 "a focal length in mm, or a fisheye? calibration.toml wants pixels",
+                                 cam.name, "matrix"))
+        elif fov < b:
+            found.append(Finding(fov < a, f"fx = {fx:.4g} px gives the {w} px wide image a {fov:.2g}° field of view "
+                                 "(a focal length in another unit, or K of a larger image?)", cam.name, "matrix"))
+        if abs(fy / fx - 1) > ASPECT_TOLERANCE:
+            found.append(Finding(False, f"fx = {fx:.4g} and fy = {fy:.4g} px differ by {abs(fy / fx - 1):.0%}; "
+                                 "pixels are square to about a percent (swapped or mistyped?)", cam.name, "matrix"))
+    return found
 
 
 # --------------------------------------------------------------------------

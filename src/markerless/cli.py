@@ -29,7 +29,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from markerless.config import TrackConfig, parse_assignments
-from markerless.errors import InputError
+from markerless.errors import InputError, InputWarning
 from markerless.io.humaneva import MODES as IMPORT_MODES
 from markerless.io.units import UNIT_MM
 from markerless.schema import ANY, COUNT, NON_NEGATIVE, POSITIVE, Rule, choices, parse_value, settings_of
@@ -80,20 +80,20 @@ def user_errors() -> Iterator[None]:
 
 @contextmanager
 def sequence_warnings() -> Iterator[list[str]]:
-    """Print each :class:`~markerless.io.sequence.SequenceWarning` (and
+    """Print each :class:`~markerless.errors.InputWarning` (and
     :class:`~markerless.likelihood.DeviceWarning`) as one ``warning:`` line on stderr.
 
     A sequence that can be used but not all of it (a damaged frame ends the
-    run early, a folder not in ``calibration.toml`` is ignored), or a device
-    that is not there, warns instead of failing; inside this block each such
+    run early, a folder not in ``calibration.toml`` is ignored), a calibration
+    that looks unusual, or a device that is not there, warns instead of failing;
+    inside this block each such
     warning is printed once, as ``warning: <message>``, instead of Python's
     two-line warning with the source file and line. Yields the list of
     messages printed so far. Other warnings are shown as usual.
     """
-    from markerless.io.sequence import SequenceWarning
     from markerless.likelihood import DeviceWarning
 
-    one_line = (SequenceWarning, DeviceWarning)
+    one_line = (InputWarning, DeviceWarning)
     notes: list[str] = []
     with warnings.catch_warnings():
         for category in one_line:

@@ -27,7 +27,7 @@ import numpy as np
 
 from markerless.batch.manifest import DaskSettings, SequenceSpec, load_manifest, merge_specs, specs_from_sources
 from markerless.config import TrackConfig, parse_assignments
-from markerless.errors import InputError
+from markerless.errors import InputError, InputWarning
 
 __all__ = ["DEFAULT_LABEL", "SUMMARY_COLUMNS", "BatchPlan", "Job", "JobResult", "config_digest", "job_label",
            "plan_batch", "plan_jobs", "run_job", "run_state", "write_summary"]
@@ -330,13 +330,14 @@ def run_state(out: Path, config: TrackConfig, n_frames: int) -> str:
 def run_job(job: Job) -> JobResult:
     """Run one job: skip, evaluate, resume or track (see :func:`run_state`), then evaluate.
 
-    Bad input is returned as a ``"failed"`` result carrying the message; a
-    :class:`~markerless.io.sequence.SequenceWarning` (a damaged frame ended the
-    run early) is kept in the result's ``error`` as ``"warning: ..."``. Any
+    Bad input is returned as a ``"failed"`` result carrying the message; an
+    :class:`~markerless.errors.InputWarning` (a damaged frame ended the run
+    early, a calibration looks unusual) is kept in the result's ``error`` as
+    ``"warning: ..."``. Any
     other exception propagates (Dask records it with the task).
     """
     from markerless.evaluate import evaluate_run
-    from markerless.io.sequence import SequenceWarning, open_sequence
+    from markerless.io.sequence import open_sequence
     from markerless.track import CHECKPOINT, track_sequence
 
     t0 = time.perf_counter()
@@ -347,7 +348,7 @@ def run_job(job: Job) -> JobResult:
         return JobResult(job.name, job.label, job.out, status, error, metrics, time.perf_counter() - t0)
 
     with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", SequenceWarning)
+        warnings.simplefilter("always", InputWarning)
         try:
             sequence = open_sequence(job.sequence)
             state = run_state(job.out, job.config, sequence.n_frames)
@@ -362,7 +363,7 @@ def run_job(job: Job) -> JobResult:
             evaluate_run(job.out, job.sequence)
         except InputError as exc:
             return result("failed", str(exc))
-    notes = list(dict.fromkeys(str(w.message) for w in caught if issubclass(w.category, SequenceWarning)))
+    notes = list(dict.fromkeys(str(w.message) for w in caught if issubclass(w.category, InputWarning)))
     return result("evaluated" if state == "tracked" else "resumed" if resumed else "done",
                   "; ".join(f"warning: {n}" for n in notes) or None)
 

@@ -24,6 +24,12 @@ trip gives back bit-identical arrays in either unit.  Every problem with a
 file is an :class:`~markerless.errors.InputError` that names the file, the
 camera and the field.
 
+A well-formed file can still be wrong: both readers check the rig with
+:func:`markerless.cameras.rig_findings` and refuse what cannot be right (cameras
+a few mm apart: a file in metres without ``[metadata] units = "m"``; a principal
+point outside the image), naming the likely cause, and warn
+(:class:`~markerless.errors.InputWarning`) of what is only unusual.
+
 EasyMocap
 ---------
 EasyMocap keeps its calibration in two OpenCV FileStorage YAML files,
@@ -60,10 +66,11 @@ from markerless.cameras import (
     check_intrinsics,
     check_numbers,
     check_units,
+    rig_findings,
     rotation_matrix,
     rotation_vector,
 )
-from markerless.errors import InputError
+from markerless.errors import InputError, warn_input
 from markerless.io.toml_text import toml_list, toml_string
 
 __all__ = ["format_calibration", "load_calibration", "load_easymocap", "parse_calibration", "save_calibration"]
@@ -89,7 +96,7 @@ def _camera_tables(doc: Mapping[str, Any], path: Path | None) -> list[tuple[str,
     return [(key, value) for _, key, value in tables]
 
 
-def parse_calibration(doc: Mapping[str, Any], path: str | Path | None = None) -> Rig:
+def parse_calibration(doc: Mapping[str, Any], path: str | Path | None = None, *, check: bool = True) -> Rig:
     """Build a rig from a parsed calibration.toml document.
 
     Parameters
@@ -99,6 +106,10 @@ def parse_calibration(doc: Mapping[str, Any], path: str | Path | None = None) ->
         which makes metre-to-millimetre conversion exact).
     path : path, optional
         The file it came from, for error messages.
+    check : bool
+        Refuse a rig that cannot be right and warn of an unusual one
+        (:func:`~markerless.cameras.rig_findings`); False takes the numbers as
+        they are (a format converter's round trip).
 
     Returns
     -------
@@ -138,16 +149,44 @@ def parse_calibration(doc: Mapping[str, Any], path: str | Path | None = None) ->
         rvec = check_numbers(table["rotation"], (3,), **where("rotation", name))
         tvec = check_numbers(table["translation"], (3,), exp10=exp10, **where("translation", name))
         cameras.append(Camera(name, size, K, dist, rvec, tvec))
-    return Rig(tuple(cameras))
+    rig = Rig(tuple(cameras))
+    if not check:
+        return rig
+    declared = meta.get("units")
+    advice = {("metres", None): 'looks like metres: add [metadata] units = "m"',
+              ("metres", "mm"): 'looks like metres, but [metadata] says units = "mm": should it be "m"?',
+              ("millimetres", "m"): 'looks like millimetres, but [metadata] says units = "m": should it be "mm"?'}
+    keys = {table["name"]: key for key, table in tables}
+    _check_plausible(rig, lambda f: advice.get((f.cause, declared)),
+                     lambda f: {"path": path, "field": "metadata.units"} if f.camera is None else
+                     {"path": path, "camera": f.camera, "field": f"{keys[f.camera]}.{f.entry}"})
+    return rig
 
 
-def load_calibration(path: str | Path) -> Rig:
+def _check_plausible(rig: Rig, advice, where) -> None:
+    """Raise the first fatal :func:`~markerless.cameras.rig_findings` of a rig, and warn of the others.
+
+    ``advice(finding)`` is the format's way to fix a units mistake (or None);
+    ``where(finding)`` the error's ``path``, ``camera`` and ``field``.
+    """
+    findings = rig_findings(rig)
+    for finding in sorted(findings, key=lambda f: not f.fatal):
+        hint = advice(finding)
+        message = finding.message + (f": {hint}" if hint else "")
+        if finding.fatal:
+            raise InputError(message, **where(finding))
+        warn_input(message, stacklevel=4, **where(finding))
+
+
+def load_calibration(path: str | Path, *, check: bool = True) -> Rig:
     """Read a ``calibration.toml`` (docs/conventions.md; aniposelib layout) into a rig in mm.
 
     Parameters
     ----------
     path : path
         The TOML file.
+    check : bool
+        Judge the rig's plausibility (see :func:`parse_calibration`).
 
     Returns
     -------
@@ -157,8 +196,10 @@ def load_calibration(path: str | Path) -> Rig:
     Raises
     ------
     InputError
-        The file is missing or not valid TOML, or a camera table has a
-        missing or malformed field; the message names file, camera and field.
+        The file is missing or not valid TOML, a camera table has a missing
+        or malformed field, or the rig cannot be right (cameras a few mm
+        apart, a principal point outside the image, ...); the message names
+        file, camera and field, and the likely cause.
     """
     path = Path(path)
     try:
@@ -171,7 +212,7 @@ def load_calibration(path: str | Path) -> Rig:
         raise InputError(f"not UTF-8 text: {exc}", path=path) from exc
     except ValueError as exc:  # TOMLDecodeError, or an integer of more than 4300 digits
         raise InputError(f"not valid TOML: {exc}", path=path) from exc
-    return parse_calibration(doc, path)
+    return parse_calibration(doc, path, check=check)
 
 
 def format_calibration(rig: Rig, units: str = "mm") -> str:
@@ -301,6 +342,7 @@ def load_easymocap(
     *,
     size: tuple[int, int] | Mapping[str, tuple[int, int]] | None = None,
     units: str = "m",
+    check: bool = True,
 ) -> Rig:
     """Read an EasyMocap calibration (``intri.yml`` + ``extri.yml``) into a rig in mm.
 
@@ -320,6 +362,8 @@ def load_easymocap(
         given size overrides them.
     units : {"m", "mm"}
         Units of ``T_<name>``; EasyMocap uses metres.
+    check : bool
+        Judge the rig's plausibility (see :func:`parse_calibration`).
 
     Returns
     -------
@@ -371,7 +415,16 @@ def load_easymocap(
     finally:
         intri.release()
         extri.release()
-    return Rig(tuple(cameras))
+    rig = Rig(tuple(cameras))
+    if not check:
+        return rig
+    advice = {("millimetres", "m"): 'looks like millimetres, not the metres EasyMocap writes: load with units="mm"',
+              ("metres", "mm"): 'looks like metres (as EasyMocap writes them), but read as mm: load with units="m"'}
+    _check_plausible(rig, lambda f: advice.get((f.cause, units)),
+                     lambda f: {"path": extri_path, "field": "T_*"} if f.camera is None else
+                     {"path": intri_path, "camera": f.camera,
+                      "field": f"K_{f.camera}" if f.entry == "matrix" else f"W_{f.camera}, H_{f.camera}"})
+    return rig
 
 
 def _easymocap_size(fs: cv2.FileStorage, name: str,

@@ -65,7 +65,7 @@ import cv2
 import numpy as np
 
 from markerless.cameras import Rig
-from markerless.errors import InputError
+from markerless.errors import InputError, InputWarning
 from markerless.io.calibration import load_calibration, save_calibration
 from markerless.io.joints_csv import read_joints_csv, write_joints_csv
 from markerless.io.keypoints import (
@@ -89,8 +89,8 @@ _FRAME_FILE = re.compile(r"^(\d+)\.(png|jpe?g)$", re.IGNORECASE)
 _DEFAULT_FPS = 60.0
 
 
-class SequenceWarning(UserWarning):
-    """A sequence could be used, but not all of it (e.g. a truncated video)."""
+class SequenceWarning(InputWarning):
+    """A sequence could be used, but not all of it (e.g. a truncated video, a damaged image)."""
 
 
 @dataclass(frozen=True)
