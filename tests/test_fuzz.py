@@ -763,3 +763,27 @@ def test_track_reports_a_damaged_frame_in_one_line(tiny_sequence: Path, tmp_path
     assert "SequenceWarning" not in result.output and "warnings.warn" not in result.output
     assert "tracked 1 of 3 frames (a frame could not be read" in " ".join(result.stdout.split())
     assert len((tmp_path / "out" / "joints3d.csv").read_text().splitlines()) == 2  # header + frame 0
+
+
+def test_track_names_a_damaged_image_beside_its_mask_and_records_it(tiny_sequence: Path, tmp_path: Path) -> None:
+    """Issue 25, item 8: an image that cannot be decoded, where masks are given, is one `warning:` line naming the
+    file and frame; the frame is tracked from its mask and marked in track.npz's ``damaged_images (F, V)``."""
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from markerless.cli import app
+
+    seq = tmp_path / "seq"
+    shutil.copytree(tiny_sequence, seq)
+    (seq / "images" / "C2" / "000001.png").write_bytes(b"\x89PNG\r\n\x1a\n damaged")
+    result = CliRunner().invoke(app, ["track", str(seq), "--out", str(tmp_path / "out"), "--coarse", "5",
+                                      "--fine", "5"])
+    assert result.exit_code == 0, result.output
+    warning_lines = [" ".join(line.split()) for line in result.stderr.splitlines() if "warning" in line.lower()]
+    assert warning_lines == [f"warning: {seq / 'images' / 'C2' / '000001.png'}, camera 'C2', frame 1: cannot read "
+                             "this image (truncated or damaged file); its mask is used, so the frame is kept"]
+    assert "tracked 3 of 3 frames;" in " ".join(result.stdout.split())
+    with np.load(tmp_path / "out" / "track.npz") as npz:
+        assert list(npz["views"]) == ["C1", "C2"]
+        np.testing.assert_array_equal(npz["damaged_images"], [[False, False], [False, True], [False, False]])

@@ -26,17 +26,17 @@ CAMERA_TABLE = """
 [cam_{i}]
 name = "{name}"
 size = [{w}, {h}]
-matrix = [[60.0, 0.0, 31.5], [0.0, 60.0, 23.5], [0.0, 0.0, 1.0]]
+matrix = [[60.0, 0.0, {cx}], [0.0, 60.0, {cy}], [0.0, 0.0, 1.0]]
 distortions = [0.0, 0.0, 0.0, 0.0, 0.0]
 rotation = [1.5707963267948966, 0.0, 0.0]
-translation = [0.0, 900.0, 3000.0]
+translation = [{tx}, 900.0, 3000.0]
 """
 
 
 def write_calibration(root: Path, sizes: dict[str, tuple[int, int]]) -> None:
     """A literal calibration.toml for cameras of the given (width, height)."""
     tables = [
-        CAMERA_TABLE.format(i=i, name=name, w=w, h=h)
+        CAMERA_TABLE.format(i=i, name=name, w=w, h=h, cx=(w - 1) / 2, cy=(h - 1) / 2, tx=1000.0 * i)  # cameras 1 m apart
         for i, (name, (w, h)) in enumerate(sizes.items())
     ]
     text = "".join(tables) + '\n[metadata]\nunits = "mm"\n'
@@ -443,3 +443,80 @@ def test_sequence_writer_checks_shapes(tmp_path: Path) -> None:
         out.write_frame(0, np.zeros((1, H, W, 3), np.uint8))
     with pytest.raises(ValueError, match="'C1' needs shape"):
         out.write_frame(0, np.zeros((2, H, W + 1, 3), np.uint8))
+
+
+def _write_easymocap(rig, root: Path, sizes: bool) -> None:
+    """``intri.yml`` / ``extri.yml`` of a rig as EasyMocap writes them (T in metres; H_/W_ optional)."""
+    intri = cv2.FileStorage(str(root / "intri.yml"), cv2.FILE_STORAGE_WRITE)
+    extri = cv2.FileStorage(str(root / "extri.yml"), cv2.FILE_STORAGE_WRITE)
+    for fs in (intri, extri):
+        fs.startWriteStruct("names", cv2.FileNode_SEQ)
+        for cam in rig:
+            fs.write("", cam.name)
+        fs.endWriteStruct()
+    for cam in rig:
+        intri.write(f"K_{cam.name}", cam.K)
+        intri.write(f"dist_{cam.name}", cam.dist[None])
+        if sizes:
+            intri.write(f"W_{cam.name}", int(cam.size[0]))
+            intri.write(f"H_{cam.name}", int(cam.size[1]))
+        extri.write(f"R_{cam.name}", cam.rvec[:, None])
+        extri.write(f"T_{cam.name}", cam.tvec[:, None] / 1000.0)
+    intri.release()
+    extri.release()
+
+
+@pytest.mark.parametrize("sizes", [True, False], ids=["with H_/W_", "sizes from the frames"])
+def test_easymocap_calibration_opens_a_sequence(tmp_path: Path, sizes: bool) -> None:
+    """intri.yml + extri.yml and no calibration.toml: the sequence opens; calibration.toml wins when both are there."""
+    root = make_image_sequence(tmp_path / "seq")
+    rig = load_calibration(root / "calibration.toml")
+    (root / "calibration.toml").unlink()
+    _write_easymocap(rig, root, sizes)
+    seq = open_sequence(root)
+    assert seq.calibration_path == root / "extri.yml" and seq.camera_names == ("C1", "C2")
+    np.testing.assert_array_equal(seq.rig.sizes, rig.sizes)
+    np.testing.assert_array_equal(seq.rig.K, rig.K)
+    np.testing.assert_allclose(seq.rig.t, rig.t, rtol=1e-12)
+    assert next(seq.iter_frames())[1].shape == (2, H, W, 3)
+    # both: calibration.toml is read (here: one camera only, so C2's folder is ignored with a warning)
+    write_calibration(root, {"C1": (W, H)})
+    with pytest.warns(SequenceWarning, match=r"\['C2'\] not in calibration.toml"):
+        both = open_sequence(root)
+    assert both.calibration_path == root / "calibration.toml" and both.camera_names == ("C1",)
+
+
+def test_easymocap_needs_both_files(tmp_path: Path) -> None:
+    root = make_image_sequence(tmp_path / "seq")
+    rig = load_calibration(root / "calibration.toml")
+    (root / "calibration.toml").unlink()
+    _write_easymocap(rig, root, sizes=False)
+    (root / "extri.yml").unlink()
+    with pytest.raises(InputError, match=f"^{root}: intri.yml without extri.yml: an EasyMocap calibration is both"):
+        open_sequence(root)
+    (root / "intri.yml").unlink()
+    with pytest.raises(InputError, match=r"missing calibration.toml \(or EasyMocap's intri.yml and extri.yml\)"):
+        open_sequence(root)
+
+
+def test_a_damaged_image_beside_its_mask_is_warned_of_and_recorded(tmp_path: Path) -> None:
+    """With masks the images are not needed, but a damaged one is named (file, frame) and kept in ``damaged``."""
+    root = make_image_sequence(tmp_path / "seq", {"C1": 3, "C2": 3})
+    for name in ("C1", "C2"):
+        (root / "masks" / name).mkdir(parents=True)
+        for f in range(3):
+            cv2.imwrite(str(root / "masks" / name / f"{f:06d}.png"), np.full((H, W), 255, np.uint8))
+    broken = root / "images" / "C2" / "000001.png"
+    broken.write_bytes(b"\x89PNG\r\n\x1a\n damaged")
+    cv2.imwrite(str(root / "images" / "C1" / "000002.png"), np.zeros((H + 2, W, 3), np.uint8))
+    seq = open_sequence(root)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert [f for f, _ in seq.iter_masks()] == [0, 1, 2] and seq.damaged == {}  # not checked: not read
+        assert [f for f, _ in seq.iter_masks(check_images=True)] == [0, 1, 2]
+    assert seq.damaged == {("C2", 1): broken, ("C1", 2): root / "images" / "C1" / "000002.png"}
+    messages = [str(w.message) for w in caught if issubclass(w.category, SequenceWarning)]
+    assert messages == [f"{broken}, camera 'C2', frame 1: cannot read this image (truncated or damaged file); its "
+                        "mask is used, so the frame is kept",
+                        f"{root / 'images' / 'C1' / '000002.png'}, camera 'C1', frame 2: image is 64x50 pixels, "
+                        "but the calibration says 64x48; its mask is used, so the frame is kept"]

@@ -520,13 +520,17 @@ def export_run(
     Raises
     ------
     InputError
-        For a missing or inconsistent run folder or bad options.
+        For a missing, empty or inconsistent run folder or bad options.
     """
     if bvh is None and trc is None and c3d is None:
         raise InputError("nothing to export: give at least one of bvh, trc, c3d")
     for value, field in ((units, "units"), (trc_units, "trc_units")):
         units_mm(value, field)
     run = load_run(out_dir)
+    if run.n_frames == 0:
+        raise InputError("the run holds no frame, so there is nothing to export (the tracker stopped before its "
+                         "first frame: see the warnings of `markerless track`)", path=run.root / "track.npz",
+                         field="frames")
     rate, source = run_fps(run, out_dir, fps)
     written: dict[str, Path] = {}
     for kind, target in (("bvh", bvh), ("trc", trc), ("c3d", c3d)):

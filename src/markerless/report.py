@@ -261,7 +261,9 @@ def render_report(run: TrackedRun, data: dict, title: str, sequence_label: str) 
         '<span id="overlay-label" class="label"></span></div>'
         if data["overlay"] else
         '<p class="note">No overlay: the sequence folder was not found. Pass it to '
-        "<code>markerless report OUT SEQ</code>.</p>")
+        "<code>markerless report OUT SEQ</code>.</p>" if data["fps"] is None else  # fps: None without the sequence
+        '<p class="note">No overlay: the run holds no frame.</p>' if not run.n_frames else
+        '<p class="note">No overlay: no frame of the run could be read from the sequence.</p>')
     c = data["colours"]
     legend = (f'<span class="key" style="--c:{c["estimate"]}">estimate</span>'
               + (f'<span class="key" style="--c:{c["truth"]}">ground truth</span>' if data["truth3d"] else ""))

@@ -52,6 +52,7 @@ class TrackResult:
     n_evaluations: np.ndarray  # (F,)
     seconds: np.ndarray  # (F,) filter time per frame
     empty_views: np.ndarray  # (F,) views with no foreground: > 0 marks a low-confidence frame
+    damaged_images: np.ndarray  # (F, V) bool: the view's image could not be read (or had the wrong size); its mask was
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)  # (F, ...) each
 
 
@@ -104,18 +105,20 @@ def angles_row(model: BodyModel, frame: int, state: np.ndarray) -> list:
 class _Recorder:
     """The per-frame results of a run so far, as lists that become ``track.npz`` arrays."""
 
-    KEYS = ("frames", "states", "log_likelihood", "n_evaluations", "seconds", "empty_views")
+    KEYS = ("frames", "states", "log_likelihood", "n_evaluations", "seconds", "empty_views", "damaged_images")
 
-    def __init__(self, model: BodyModel) -> None:
+    def __init__(self, model: BodyModel, n_views: int) -> None:
         self.model = model
+        self.n_views = n_views
         self.lists: dict[str, list] = {k: [] for k in self.KEYS}
         self.diags: dict[str, list] = {}
 
     def __len__(self) -> int:
         return len(self.lists["frames"])
 
-    def append(self, f: int, step, seconds: float, empty_views: int) -> None:
-        for key, value in zip(self.KEYS, (f, step.estimate, step.log_likelihood, step.n_evaluations, seconds, empty_views)):
+    def append(self, f: int, step, seconds: float, empty_views: int, damaged: np.ndarray) -> None:
+        for key, value in zip(self.KEYS, (f, step.estimate, step.log_likelihood, step.n_evaluations, seconds,
+                                          empty_views, damaged)):
             self.lists[key].append(value)
         for k, v in step.diagnostics.items():
             if np.size(v) <= self.model.D:  # scalars and states; particle clouds are not kept
@@ -133,6 +136,7 @@ class _Recorder:
             n_evaluations=np.array(rows["n_evaluations"], dtype=np.int64),
             seconds=np.array(rows["seconds"], dtype=np.float64),
             empty_views=np.array(rows["empty_views"], dtype=np.int64),
+            damaged_images=np.array(rows["damaged_images"], dtype=bool).reshape(F, self.n_views),
             diagnostics={k: np.array(v[since:]) for k, v in self.diags.items()},
         )
 
@@ -141,7 +145,7 @@ class _Recorder:
         r = self.result(since)
         return dict(frames=r.frames, states=r.states, joints3d=r.joints3d, log_likelihood=r.log_likelihood,
                     n_evaluations=r.n_evaluations, seconds=r.seconds, empty_views=r.empty_views,
-                    dof_names=np.array(self.model.dof_names), joint_names=np.array(JOINT_NAMES),
+                    damaged_images=r.damaged_images, dof_names=np.array(self.model.dof_names), joint_names=np.array(JOINT_NAMES),
                     **{f"diag_{k}": v for k, v in r.diagnostics.items()})
 
     def restore(self, chunks: list[dict[str, np.ndarray]]) -> None:
@@ -221,17 +225,20 @@ def track_sequence(
     """
     seq_path, out = Path(seq_path), Path(out)
     sequence = open_sequence(seq_path)
+    if config.start >= sequence.n_frames:
+        raise InputError(f"start = {config.start} is past the end: the sequence has {sequence.n_frames} frames "
+                         f"(0 to {sequence.n_frames - 1})", path=seq_path, field="start")
     views = config.views or sequence.camera_names
     unknown = [v for v in views if v not in sequence.camera_names]
     if unknown:
         raise InputError(f"unknown cameras {unknown}; the sequence has {list(sequence.camera_names)}",
-                         path=seq_path / "calibration.toml", field="views")
+                         path=sequence.calibration_path, field="views")
     rig = sequence.rig.subset(list(views))
     model, state0, residuals = initial_subject(load_preset(config.body), sequence)
     delta = load_delta(model, config.delta_file or None) * config.delta_scale
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     flt = make_filter(config, model, delta, n_views=len(views))
-    recorder = _Recorder(model)
+    recorder = _Recorder(model, len(views))
     extra = dict(init_residuals_mm=residuals, delta=delta, views=np.array(views), fps=np.array(float(sequence.fps)),
                  likelihood_backend=np.array(likelihood.backend),
                  **subject_arrays(model, config.body))
@@ -255,7 +262,7 @@ def track_sequence(
             t0 = time.perf_counter()
             step = flt.step(FrameScore(likelihood, obs))
             dt = time.perf_counter() - t0
-            recorder.append(f, step, dt, empty)
+            recorder.append(f, step, dt, empty, np.array([(v, f) in sequence.damaged for v in views]))
             jcsv.write(f, joint_positions(model, step.estimate[None])[0])
             acsv.write_row(angles_row(model, f, step.estimate))
             if len(recorder) % config.checkpoint_every == 0:

@@ -106,7 +106,8 @@ def _sweep_table(raw: Any, **where: Any) -> dict[str, tuple]:
 
 
 def _is_sequence(path: Path) -> bool:
-    return (path / "calibration.toml").is_file()
+    """A folder with a calibration (``calibration.toml``, or EasyMocap's ``intri.yml`` + ``extri.yml``)."""
+    return (path / "calibration.toml").is_file() or all((path / f).is_file() for f in ("intri.yml", "extri.yml"))
 
 
 def find_sequences(source: str | Path, base: Path | None = None) -> list[Path]:
@@ -115,7 +116,7 @@ def find_sequences(source: str | Path, base: Path | None = None) -> list[Path]:
     Parameters
     ----------
     source:
-        A sequence folder (it holds ``calibration.toml``), a folder of sequence
+        A sequence folder (it holds ``calibration.toml`` or EasyMocap's files), a folder of sequence
         folders, or a glob pattern (``data/*``, ``data/**/S*``) matching either.
     base:
         Folder that relative sources are relative to (default: the current one).
@@ -138,7 +139,7 @@ def find_sequences(source: str | Path, base: Path | None = None) -> list[Path]:
         matches = [Path(p) for p in sorted(globlib.glob(str(path), recursive=True))]
         found = [p for m in matches if m.is_dir() for p in ([m] if _is_sequence(m) else _children(m))]
         if not found:
-            raise InputError(f"no sequence folder (with calibration.toml) matches {text!r}", path=path)
+            raise InputError(f"no sequence folder (with calibration.toml or intri.yml + extri.yml) matches {text!r}", path=path)
     elif not path.is_dir():
         raise InputError("no such folder", path=path)
     elif _is_sequence(path):
@@ -146,7 +147,7 @@ def find_sequences(source: str | Path, base: Path | None = None) -> list[Path]:
     else:
         found = _children(path)
         if not found:
-            raise InputError("neither a sequence folder (no calibration.toml) nor a folder of "
+            raise InputError("neither a sequence folder (no calibration.toml, or intri.yml + extri.yml) nor a folder of "
                              "sequence folders", path=path)
     return sorted({p.resolve() for p in found})
 
@@ -259,7 +260,7 @@ def parse_manifest(doc: Mapping[str, Any], path: str | Path) -> Manifest:
             raise InputError("missing", path=path, field=f"{at}.path")
         folder = _manifest_path(entry["path"], base, path=path, field=f"{at}.path")
         if not _is_sequence(folder):
-            raise InputError(f"{folder} is not a sequence folder (no calibration.toml)", path=path,
+            raise InputError(f"{folder} is not a sequence folder (no calibration.toml, or intri.yml + extri.yml)", path=path,
                              field=f"{at}.path")
         folder = folder.resolve()
         name = _check_name(entry.get("name", folder.name), path=path, field=f"{at}.name")

@@ -49,7 +49,7 @@ References
 from __future__ import annotations
 
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from decimal import Decimal
 from pathlib import Path
 from typing import Any
@@ -343,6 +343,7 @@ def load_easymocap(
     size: tuple[int, int] | Mapping[str, tuple[int, int]] | None = None,
     units: str = "m",
     check: bool = True,
+    fallback_size: Callable[[str], tuple[int, int] | None] | None = None,
 ) -> Rig:
     """Read an EasyMocap calibration (``intri.yml`` + ``extri.yml``) into a rig in mm.
 
@@ -360,6 +361,10 @@ def load_easymocap(
         Image size.  EasyMocap files hold it only as the optional
         ``H_``/``W_`` entries, so give it here when they are missing; a
         given size overrides them.
+    fallback_size : callable, optional
+        ``fallback_size(name)``: the size of a camera whose file has no
+        ``H_``/``W_`` entries and that ``size`` does not give (a sequence
+        folder reads it from the camera's frames), or None if unknown.
     units : {"m", "mm"}
         Units of ``T_<name>``; EasyMocap uses metres.
     check : bool
@@ -410,7 +415,7 @@ def load_easymocap(
             if T is None:
                 raise InputError("missing field", field=f"T_{name}", **we)
             tvec = check_numbers(T, (3,), exp10=exp10, field=f"T_{name}", **we)
-            cameras.append(Camera(name, _easymocap_size(intri, name, size, intri_path),
+            cameras.append(Camera(name, _easymocap_size(intri, name, size, intri_path, fallback_size),
                                   K, dist, rvec, tvec))
     finally:
         intri.release()
@@ -429,7 +434,7 @@ def load_easymocap(
 
 def _easymocap_size(fs: cv2.FileStorage, name: str,
                     size: tuple[int, int] | Mapping[str, tuple[int, int]] | None,
-                    path: Path) -> tuple[int, int]:
+                    path: Path, fallback: Callable[[str], tuple[int, int] | None] | None) -> tuple[int, int]:
     if isinstance(size, Mapping):
         if name not in size:
             raise InputError("no image size given for this camera", camera=name, field="size")
@@ -438,6 +443,12 @@ def _easymocap_size(fs: cv2.FileStorage, name: str,
         return check_image_size(size, camera=name, field="size")
     w = _fs_int(fs, f"W_{name}", path=path, camera=name)
     h = _fs_int(fs, f"H_{name}", path=path, camera=name)
+    if (w is None or h is None) and fallback is not None:
+        found = fallback(name)
+        if found is None:
+            raise InputError("image size unknown: the file has no H_/W_ entries and the camera no frames",
+                             path=path, camera=name, field=f"W_{name}")
+        return check_image_size(found, path=path, camera=name, field=f"W_{name}, H_{name}")
     if w is None or h is None:
         raise InputError("image size unknown: the file has no H_/W_ entries; pass size=",
                          path=path, camera=name, field=f"W_{name}")

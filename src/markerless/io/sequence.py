@@ -5,7 +5,8 @@ cameras::
 
     SEQ/
       sequence.toml           [sequence] name = "walk", fps = 60.0, frames = 300
-      calibration.toml        one table per camera (markerless.cameras)
+      calibration.toml        one table per camera (markerless.io.calibration) ...
+      intri.yml, extri.yml    ... or EasyMocap's two files (calibration.toml wins if both are there)
       video/<cam>.mp4         one video per camera (.mp4, .avi or .mov) ...
       images/<cam>/000000.png ... or one image folder per camera (png or jpg)
       background/<cam>.png    optional empty-scene plate
@@ -32,6 +33,12 @@ ends before its announced length (an interrupted copy, a damaged file) does not
 crash a run: iteration stops after the last frame every camera could deliver,
 a :class:`SequenceWarning` names the camera and frame, and
 :attr:`Sequence.truncated` records it.
+
+Where masks are given, the tracker reads them instead of the images; with
+``iter_masks(..., check_images=True)`` each camera's image file of the frame is
+decoded too, and one that cannot be (or has the wrong size) gives a
+:class:`SequenceWarning` naming the file and frame and is recorded in
+:attr:`Sequence.damaged`, while the masks go on.
 
 Keypoint files are indexed, not read, when the folder is opened: frame ``f`` of
 a camera is the JSON file whose name ends in the number ``f``
@@ -65,8 +72,8 @@ import cv2
 import numpy as np
 
 from markerless.cameras import Rig
-from markerless.errors import InputError, InputWarning
-from markerless.io.calibration import load_calibration, save_calibration
+from markerless.errors import InputError, InputWarning, warn_input
+from markerless.io.calibration import load_calibration, load_easymocap, save_calibration
 from markerless.io.joints_csv import read_joints_csv, write_joints_csv
 from markerless.io.keypoints import (
     Detections, KeypointLayout, keypoint_files, read_openpose_json, write_openpose_json,
@@ -74,12 +81,14 @@ from markerless.io.keypoints import (
 from markerless.io.toml_text import toml_float, toml_string
 
 __all__ = [
+    "CALIBRATION_FILES",
     "CameraFiles",
     "IMAGE_SUFFIXES",
     "Sequence",
     "SequenceWarning",
     "SequenceWriter",
     "VIDEO_SUFFIXES",
+    "calibration_file",
     "open_sequence",
 ]
 
@@ -87,6 +96,9 @@ VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".avi", ".mov")
 IMAGE_SUFFIXES: tuple[str, ...] = (".png", ".jpg", ".jpeg")
 _FRAME_FILE = re.compile(r"^(\d+)\.(png|jpe?g)$", re.IGNORECASE)
 _DEFAULT_FPS = 60.0
+
+CALIBRATION_FILES: tuple[str, ...] = ("calibration.toml", "intri.yml", "extri.yml")
+"""A sequence folder's calibration: ``calibration.toml``, else EasyMocap's ``intri.yml`` + ``extri.yml``."""
 
 
 class SequenceWarning(InputWarning):
@@ -266,9 +278,16 @@ class Sequence:
     init_joints_path, groundtruth_path:
         The optional joint CSV files, or None. Trackers never read the ground
         truth; only evaluation does.
+    calibration_path:
+        The calibration file read: ``calibration.toml``, or EasyMocap's ``extri.yml``
+        (its ``intri.yml`` beside it).
     truncated:
         Filled while streaming: camera name -> first frame that could not be
         read (a truncated or damaged video or image). Empty when all is well.
+    damaged:
+        Filled by ``iter_masks(..., check_images=True)``: (camera, frame) -> the
+        image file that could not be decoded or had the wrong size, although
+        its mask could (the frame was streamed all the same).
     """
 
     root: Path
@@ -280,6 +299,8 @@ class Sequence:
     init_joints_path: Path | None = None
     groundtruth_path: Path | None = None
     truncated: dict[str, int] = field(default_factory=dict)
+    calibration_path: Path | None = None
+    damaged: dict[tuple[str, int], Path] = field(default_factory=dict)
 
     # ---------------------------------------------------------------- queries
 
@@ -484,8 +505,14 @@ class Sequence:
         cameras: SequenceOf[str] | None = None,
         start: int = 0,
         stop: int | None = None,
+        check_images: bool = False,
     ) -> Iterator[tuple[int, np.ndarray]]:
         """Stream precomputed masks like :meth:`iter_frames`.
+
+        With ``check_images``, each camera's image of the frame (from an image
+        folder; videos are not decoded) is decoded as well: one that cannot be,
+        or has the wrong size, gives a :class:`SequenceWarning` naming the file
+        and frame and is recorded in :attr:`damaged`; the masks go on.
 
         Yields
         ------
@@ -494,7 +521,23 @@ class Sequence:
         masks : (V, H, W) bool
             True on the person.
         """
-        yield from self._iterate(cameras, start, stop, masks=True)
+        checked = [c for c in self._select(cameras) if c.images] if check_images else []
+        for f, masks in self._iterate(cameras, start, stop, masks=True):
+            for c in checked:
+                self._check_image(c, f)
+            yield f, masks
+
+    def _check_image(self, c: CameraFiles, frame: int) -> None:
+        """Decode one image that the masks stand in for; warn of, and record, a damaged one."""
+        path = c.images[frame]
+        image = _read_gray(path)
+        if image is not None and image.shape[::-1] == tuple(c.size):
+            return
+        self.damaged[c.name, frame] = path
+        why = ("cannot read this image (truncated or damaged file)" if image is None else
+               f"image is {image.shape[1]}x{image.shape[0]} pixels, but the calibration says {c.size[0]}x{c.size[1]}")
+        warn_input(f"{why}; its mask is used, so the frame is kept", category=SequenceWarning, stacklevel=4,
+                   path=path, camera=c.name, frame=frame)
 
     # ---------------------------------------------------------------- helpers
 
@@ -733,10 +776,11 @@ def open_sequence(path: str | Path) -> Sequence:
     if not root.is_dir():
         raise InputError("sequence folder not found", path=root)
     name, fps, declared = _read_sequence_toml(root)
-    calibration = root / "calibration.toml"
-    if not calibration.is_file():
-        raise InputError("missing calibration.toml", path=root)
-    rig = load_calibration(calibration)
+    calibration = calibration_file(root)
+    if calibration.name == "calibration.toml":
+        rig = load_calibration(calibration)
+    else:
+        rig = load_easymocap(root / "intri.yml", calibration, fallback_size=lambda cam: _frame_size(root, cam))
 
     cameras = {
         cam.name: _discover_camera(root, cam.name, (int(cam.size[0]), int(cam.size[1])))
@@ -779,7 +823,45 @@ def open_sequence(path: str | Path) -> Sequence:
         root=root, name=name, fps=fps, rig=rig, n_frames=n_frames, cameras=cameras,
         init_joints_path=init if init.is_file() else None,
         groundtruth_path=truth if truth.is_file() else None,
+        calibration_path=calibration,
     )
+
+
+def calibration_file(root: str | Path) -> Path:
+    """The calibration of a sequence folder: ``calibration.toml``, else EasyMocap's ``extri.yml``.
+
+    ``calibration.toml`` wins when both are there. EasyMocap's calibration is two
+    files, ``intri.yml`` (intrinsics) and ``extri.yml`` (extrinsics, metres); the
+    path returned is ``extri.yml``, ``intri.yml`` is beside it.
+
+    Raises
+    ------
+    InputError
+        Neither is there, or only one of EasyMocap's two files.
+    """
+    root = Path(root)
+    if (root / "calibration.toml").is_file():
+        return root / "calibration.toml"
+    intri, extri = (root / "intri.yml").is_file(), (root / "extri.yml").is_file()
+    if intri and extri:
+        return root / "extri.yml"
+    if intri or extri:
+        have, lack = ("intri.yml", "extri.yml") if intri else ("extri.yml", "intri.yml")
+        raise InputError(f"{have} without {lack}: an EasyMocap calibration is both files "
+                         "(or write calibration.toml)", path=root)
+    raise InputError("missing calibration.toml (or EasyMocap's intri.yml and extri.yml)", path=root)
+
+
+def _frame_size(root: Path, camera: str) -> tuple[int, int] | None:
+    """``(width, height)`` of a camera's first frame (its video, or ``images/<camera>/``), or None without frames."""
+    video = _find_one(root / "video", camera, VIDEO_SUFFIXES, "videos")
+    if video is not None:
+        return _video_info(video, camera)[1]
+    folder = root / "images" / camera
+    if not folder.is_dir():
+        return None
+    first = _read_color(_numbered_files(folder, camera)[0])
+    return None if first is None else (first.shape[1], first.shape[0])
 
 
 # --------------------------------------------------------------------------- writing

@@ -84,7 +84,9 @@ def iter_observations(
     from background subtraction against ``background/<cam>.png``, else from
     MOG2 learnt from frame ``start`` on (see :func:`mask_source`). Videos are
     decoded only for cameras that need them. Iteration ends early, with a
-    warning, if a video is truncated (see :meth:`Sequence.iter_frames`).
+    warning, if a video is truncated (see :meth:`Sequence.iter_frames`); an image
+    that its mask stands in for is still decoded, and a damaged one warned of and
+    recorded in ``sequence.damaged`` (see :meth:`Sequence.iter_masks`).
 
     Parameters
     ----------
@@ -112,7 +114,7 @@ def iter_observations(
                    else MogForeground(params.mog) for n in from_images}
     stop = sequence.n_frames if stop is None else stop
 
-    mask_stream = sequence.iter_masks(from_masks, start, stop) if from_masks else None
+    mask_stream = sequence.iter_masks(from_masks, start, stop, check_images=True) if from_masks else None
     image_stream = sequence.iter_frames(from_images, start, stop) if from_images else None
     try:
         for f in range(start, stop):
