@@ -122,3 +122,109 @@ def test_set_reaches_the_settings_without_an_option(seq, tmp_path):
     result = _run("track", seq, "--out", tmp_path / "p", "--set", "edge_ksize=4")
     assert result.exit_code == 2 and "field '--set edge_ksize': must be an odd positive integer, got 4" in _words(result)
     assert np.isfinite(np.loadtxt(tmp_path / "o" / "joints3d.csv", delimiter=",", skiprows=1)).all()
+
+
+def test_a_start_past_the_end_is_an_error_and_an_empty_run_is_named(seq, tmp_path):
+    """Issue 25, item 3: `--start` past the end names the field and the length; a run that tracked nothing
+    (its first frame unreadable) is refused by `export` naming track.npz, and `report` does not claim that
+    the sequence it was given is missing."""
+    result = _run("track", seq, "--out", tmp_path / "o", *SMALL[:4], "--start", "200")
+    assert result.exit_code == 2
+    assert f"error: {seq}, field 'start': start = 200 is past the end: the sequence has 3 frames (0 to 2)" \
+        in _words(result)
+    assert not (tmp_path / "o" / "track.npz").exists()
+
+    broken = tmp_path / "broken"
+    shutil.copytree(seq, broken)
+    (broken / "masks" / "C1" / "000002.png").write_bytes(b"not a PNG")
+    out = tmp_path / "empty"
+    result = _run("track", broken, "--out", out, *SMALL[:4], "--start", "2")
+    assert result.exit_code == 0 and "tracked 0 of 1 frames (a frame could not be read" in _words(result)
+    result = _run("export", out, "--bvh", tmp_path / "x.bvh")
+    assert result.exit_code == 2
+    assert f"error: {out / 'track.npz'}, field 'frames': the run holds no frame" in _words(result)
+    result = _run("report", out, broken)
+    assert result.exit_code == 0, result.output
+    page = (out / "report.html").read_text()
+    assert "No overlay: the run holds no frame." in page and "was not found" not in page
+
+
+def test_tracking_into_a_folder_that_holds_a_run(seq, tmp_path):
+    """Issue 25, item 9: a second run into OUT is refused without --overwrite; --overwrite removes the earlier
+    run's files (RUN_FILES: metrics.json and overlay/ too) and nothing else; --resume still continues."""
+    from markerless.io.run import RUN_FILES
+    from markerless.track import CHECKPOINT, track_sequence
+
+    assert CHECKPOINT in RUN_FILES
+    out = tmp_path / "o"
+    assert _run("track", seq, "--out", out, *SMALL).exit_code == 0
+    first = (out / "joints3d.csv").read_bytes()
+    (out / "metrics.json").write_text("{}")
+    (out / "overlay").mkdir()
+    (out / "overlay" / "C1.mp4").write_bytes(b"old")
+    (out / "notes.txt").write_text("mine")
+    result = _run("track", seq, "--out", out, *SMALL, "--seed", "1")
+    assert result.exit_code == 2
+    assert (f"error: {out}, field '--out': already holds a run (joints3d.csv, angles.csv, track.npz, motion.bvh, "
+            "run.toml, metrics.json, overlay); pass --overwrite to replace it, or --resume to continue an "
+            "interrupted one") in _words(result)
+    assert (out / "joints3d.csv").read_bytes() == first and (out / "metrics.json").exists()
+    result = _run("track", seq, "--out", out, *SMALL, "--resume")
+    assert result.exit_code == 2 and "holds a finished run, with no checkpoint to resume from" in _words(result)
+    result = _run("track", seq, "--out", out, *SMALL, "--overwrite")
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == ["angles.csv", "joints3d.csv", "motion.bvh", "notes.txt",
+                                                     "run.toml", "track.npz"]
+    assert (out / "joints3d.csv").read_bytes() == first
+
+    # --resume: a run killed after its first frame's checkpoint continues to the same outputs
+    class Stop(Exception):
+        pass
+
+    def interrupt(f, *_):
+        if f == 0:
+            raise Stop
+
+    config = TrackConfig(coarse=20, fine=20, stop=2, checkpoint_every=1)
+    killed = tmp_path / "killed"
+    with pytest.raises(Stop):
+        track_sequence(seq, killed, config, progress=interrupt)
+    (killed / "report.html").write_text("of an earlier state")
+    result = _run("track", seq, "--out", killed, *SMALL, "--checkpoint-every", "1", "--resume")
+    assert result.exit_code == 0, result.output
+    assert not (killed / "report.html").exists() and not (killed / CHECKPOINT).exists()
+    reference = tmp_path / "reference"
+    assert _run("track", seq, "--out", reference, *SMALL, "--checkpoint-every", "1").exit_code == 0
+    assert (killed / "joints3d.csv").read_bytes() == (reference / "joints3d.csv").read_bytes()
+
+
+def test_demo_writes_into_the_user_cache_not_the_current_folder(tmp_path, monkeypatch):
+    """Issue 25, item 10: without --out the demo's folder is demo/ in the user cache folder (platformdirs)."""
+    import sys
+
+    from markerless.cli import demo_folder
+
+    if sys.platform.startswith("linux"):
+        monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+        assert demo_folder() == tmp_path / "cache" / "markerless" / "demo"
+    assert Path.cwd() not in demo_folder().parents
+    result = CliRunner().invoke(app, ["demo", "--help"], env={"COLUMNS": "250"})
+    assert "~/.cache/markerless/demo on Linux" in _words(result)
+    assert "markerless-demo/" in (REPO / ".gitignore").read_text().splitlines()  # the old default
+
+
+def test_track_reads_an_easymocap_calibration(seq, tmp_path):
+    """Issue 25, item 16: a sequence folder with intri.yml + extri.yml and no calibration.toml tracks, and
+    `batch` finds it."""
+    from markerless.batch.manifest import find_sequences
+    from markerless.io.calibration import load_calibration
+    from test_sequence import _write_easymocap
+
+    easy = tmp_path / "easymocap"
+    shutil.copytree(seq, easy)
+    _write_easymocap(load_calibration(easy / "calibration.toml"), easy, sizes=False)
+    (easy / "calibration.toml").unlink()
+    result = _run("track", easy, "--out", tmp_path / "o", *SMALL)
+    assert result.exit_code == 0, result.output
+    assert "tracked 2 of 2 frames" in _words(result)
+    assert find_sequences(easy) == [easy.resolve()]

@@ -275,7 +275,7 @@ def _comma_list(text: str | None) -> tuple[str, ...]:
 
 
 def _run_track(seq: Path, out: Path, config: TrackConfig, label: str, resume: bool = False,
-               collectors=()) -> tuple[int, int | None]:
+               collectors=(), overwrite: bool = False) -> tuple[int, int | None]:
     """Track with a progress bar showing frames, fps and the current log-likelihood.
 
     The bar appears once the run is set up (the sequence opened and checked), so
@@ -302,7 +302,7 @@ def _run_track(seq: Path, out: Path, config: TrackConfig, label: str, resume: bo
 
     try:
         result = track_sequence(seq, out, config, progress=report, resume=resume, collectors=collectors,
-                                started=started)
+                                started=started, overwrite=overwrite)
     finally:
         if task is not None:
             progress.stop()
@@ -345,6 +345,10 @@ def track(
                                        help="Repeat a run: the run.toml of an earlier output (other options are "
                                             "ignored; SEQ defaults to the sequence it names)."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run in OUT from its last checkpoint."),
+    overwrite: bool = typer.Option(False, "--overwrite",
+                                   help="Replace a run already in OUT: its files (joints3d.csv ... metrics.json, "
+                                        "report.html, overlay/) are removed first, others kept. Without it, a "
+                                        "folder that holds a run is refused."),
     delta: Path | None = typer.Option(None, "--delta", dir_okay=False,
                                       help="δ learned from your own motion (`markerless learn-delta`); default: shipped."),
     rerun: Path | None = typer.Option(None, "--rerun", dir_okay=False,
@@ -361,7 +365,8 @@ def track(
                 from markerless.rerun_log import RerunCollector
 
                 collectors.append(stack.enter_context(RerunCollector(rerun, images=open_sequence(seq))))
-            tracked, asked = _run_track(seq, out, cfg, f"track {cfg.filter}", resume=resume, collectors=collectors)
+            tracked, asked = _run_track(seq, out, cfg, f"track {cfg.filter}", resume=resume, collectors=collectors,
+                                        overwrite=overwrite)
     frames = f"{tracked} of {asked} frames" if asked is not None else f"{tracked} frames"
     early = " (a frame could not be read: see the warning above)" if notes and tracked != asked else ""
     console.print(f"tracked {frames}{early}; wrote [bold]{escape(str(out))}[/]: joints3d.csv, angles.csv, "
@@ -465,10 +470,26 @@ def _synth_cached(out: Path, motion: Path | None, frames: int, cameras: int, see
     return out
 
 
+def demo_folder() -> Path:
+    """Where ``markerless demo`` writes without ``--out``: ``demo/`` in the user's cache folder.
+
+    ``platformdirs.user_cache_path("markerless")``: ``$XDG_CACHE_HOME/markerless`` (by
+    default ``~/.cache/markerless``) on Linux, ``~/Library/Caches/markerless`` on macOS,
+    ``%LOCALAPPDATA%\\markerless\\Cache`` on Windows. Never the current folder, so
+    the demo leaves no files in a checkout.
+    """
+    from platformdirs import user_cache_path
+
+    return user_cache_path("markerless", appauthor=False) / "demo"
+
+
 @app.command()
 def demo(
-    out: Path = typer.Option(Path("markerless-demo"), "--out", help="Folder for the sequence and the results.",
-                             file_okay=False),
+    out: Path | None = typer.Option(
+        None, "--out", file_okay=False, show_default=False,
+        help="Folder for the sequence and the results (default: demo/ in the user cache folder: "
+             "~/.cache/markerless/demo on Linux, ~/Library/Caches/markerless/demo on macOS, "
+             "%LOCALAPPDATA%\\markerless\\Cache\\demo on Windows)."),
     motion: Path | None = typer.Option(None, "--motion", dir_okay=False,
                                        help="A BVH clip (e.g. CMU 131_01.bvh); default: the built-in walk."),
     frames: int = option(150, "--frames", kind="int", rule=Rule(min=2), help="Frames to render and track (60 fps)."),
@@ -482,11 +503,12 @@ def demo(
     from markerless.track import TrackConfig
 
     t0 = time.perf_counter()
+    out = demo_folder() if out is None else out
     with user_errors():
         seq = _synth_cached(out / "sequence", motion, frames, cameras, seed)
         results = out / "results"
         config = TrackConfig(seed=seed)
-        _run_track(seq, results, config, "track hpf 300+500")
+        _run_track(seq, results, config, "track hpf 300+500", overwrite=True)
         metrics = evaluate_run(results, seq)
         extras = _visual_outputs(results, seq)
     _print_metrics(metrics)

@@ -54,7 +54,7 @@ from markerless.body import joint_positions
 from markerless.errors import InputError
 from markerless.export import run_fps, write_model_bvh
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter
-from markerless.io.run import load_run
+from markerless.io.run import clear_run, load_run, run_files
 from markerless.io.toml_text import toml_float, toml_string
 from markerless.track import angles_row
 
@@ -150,8 +150,6 @@ class SmoothResult:
     fps_source: str
 
 
-_WRITTEN = ("joints3d.csv", "angles.csv", "track.npz", "run.toml", "motion.bvh", "metrics.json")
-
 
 def smooth_run(
     src: str | Path,
@@ -177,8 +175,9 @@ def smooth_run(
     src, out = Path(src), Path(out)
     if out.resolve() == src.resolve():
         raise InputError("the smoothed run needs its own folder: the raw run is kept", path=out, field="--out")
-    if not overwrite and any((out / name).exists() for name in _WRITTEN):
-        raise InputError("already holds a run; pass --overwrite to replace it", path=out, field="--out")
+    if not overwrite and run_files(out):
+        raise InputError(f"already holds a run ({', '.join(run_files(out))}); pass --overwrite to replace it",
+                         path=out, field="--out")
     run = load_run(src)
     if "smoothing" in run.settings:
         raise InputError("this run was smoothed already; smooth the raw run instead", path=src / "run.toml",
@@ -195,7 +194,7 @@ def smooth_run(
     joints = joint_positions(model, states)  # (F, J, 3)
 
     out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").unlink(missing_ok=True)  # a previous smoothing's metrics no longer apply
+    clear_run(out)  # a previous run's files (metrics, report, overlays) no longer apply
     with JointsCsvWriter(out / "joints3d.csv") as jcsv, \
             CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names]) as acsv:
         for f, state, joint in zip(run.frames.tolist(), states, joints):

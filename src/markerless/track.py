@@ -35,6 +35,7 @@ from markerless.dynamics import load_delta
 from markerless.errors import InputError
 from markerless.export import write_model_bvh
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter, read_joints_csv
+from markerless.io.run import DERIVED_FILES, clear_run, run_files
 from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
 from markerless.likelihood import FrameScore, make_likelihood
@@ -201,6 +202,30 @@ def _resume(out: Path, config: TrackConfig, recorder: _Recorder, flt) -> np.rand
     return rng
 
 
+def _prepare_output(out: Path, resume: bool, overwrite: bool) -> bool:
+    """Make ``out`` ready for a run; True when the run resumes from a checkpoint there.
+
+    With ``resume`` and a checkpoint, the run continues; the files made from a
+    finished run (:data:`~markerless.io.run.DERIVED_FILES`) are removed. Otherwise
+    ``out`` must hold none of :data:`~markerless.io.run.RUN_FILES`, unless
+    ``overwrite`` (or ``resume`` of a run stopped before its first checkpoint,
+    which left no ``track.npz``): those files, and only those, are removed first.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    if resume and (out / CHECKPOINT / "state.npz").is_file():
+        clear_run(out, DERIVED_FILES)
+        return True
+    held = run_files(out)
+    if held and not overwrite and resume and "track.npz" in held:
+        raise InputError("holds a finished run, with no checkpoint to resume from; pass --overwrite to track it "
+                         "again", path=out, field="--resume")
+    if held and not overwrite and not resume:
+        raise InputError(f"already holds a run ({', '.join(held)}); pass --overwrite to replace it, or --resume "
+                         "to continue an interrupted one", path=out, field="--out")
+    clear_run(out)
+    return False
+
+
 def track_sequence(
     seq_path: str | Path,
     out: str | Path,
@@ -209,6 +234,7 @@ def track_sequence(
     resume: bool = False,
     collectors: SequenceOf[Callable[..., None]] = (),
     started: Callable[[int, int], None] | None = None,
+    overwrite: bool = False,
 ) -> TrackResult:
     """Track a sequence folder and write the outputs of DESIGN.md §5 into ``out``.
 
@@ -218,7 +244,9 @@ def track_sequence(
     included): viewers and loggers watch the run without touching it. With
     ``resume``, a run interrupted in ``out`` continues from its last checkpoint
     (or from the start if it had none) and ends with the same outputs as an
-    uninterrupted run (all but the wall times in ``seconds``). ``started(first, stop)``
+    uninterrupted run (all but the wall times in ``seconds``). A folder that holds
+    another run is refused unless ``overwrite``, which removes that run's files
+    (:data:`~markerless.io.run.RUN_FILES`, nothing else) first. ``started(first, stop)``
     is called once the sequence is open and checked and the run is set up, before
     frame ``first`` is tracked (``stop``: the frame it ends before): a progress bar
     shown from there on never stands empty above a message about bad input.
@@ -243,8 +271,7 @@ def track_sequence(
                  likelihood_backend=np.array(likelihood.backend),
                  **subject_arrays(model, config.body))
 
-    out.mkdir(parents=True, exist_ok=True)
-    if resume and (out / CHECKPOINT / "state.npz").is_file():
+    if _prepare_output(out, resume, overwrite):
         rng = _resume(out, config, recorder, flt)
     else:
         rng = np.random.default_rng(config.seed)

@@ -14,7 +14,6 @@ import hashlib
 import itertools
 import json
 import os
-import shutil
 import time
 import warnings
 import zipfile
@@ -354,12 +353,9 @@ def run_job(job: Job) -> JobResult:
             state = run_state(job.out, job.config, sequence.n_frames)
             if state == "complete":
                 return result("skipped")
-            if state == "new":
-                (job.out / "metrics.json").unlink(missing_ok=True)
-                shutil.rmtree(job.out / CHECKPOINT, ignore_errors=True)
-            if state in ("new", "partial"):
+            if state in ("new", "partial"):  # the job replaces a run with other settings, or one it cannot resume
                 resumed = state == "partial" and (job.out / CHECKPOINT).exists()
-                track_sequence(job.sequence, job.out, job.config, resume=state == "partial")
+                track_sequence(job.sequence, job.out, job.config, resume=state == "partial", overwrite=True)
             evaluate_run(job.out, job.sequence)
         except InputError as exc:
             return result("failed", str(exc))

@@ -8,6 +8,7 @@ subject's body model from the sizes stored in ``track.npz``.
 from __future__ import annotations
 
 import json
+import shutil
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -80,6 +81,31 @@ class TrackedRun:
 
 
 _REQUIRED = ("frames", "states", "joints3d")
+
+RUN_FILES: tuple[str, ...] = ("joints3d.csv", "angles.csv", "track.npz", "motion.bvh", "run.toml", "checkpoint",
+                              "metrics.json", "report.html", "overlay")
+"""Everything markerless writes into a run folder: ``track``'s outputs and its ``checkpoint/``, then what
+``evaluate`` (``metrics.json``), ``report`` (``report.html``) and ``report --videos`` (``overlay/``) add.
+A new run into the folder replaces exactly these (``track --overwrite``, ``smooth --overwrite``); other files
+stay."""
+
+DERIVED_FILES: tuple[str, ...] = ("metrics.json", "report.html", "overlay")
+"""The files of :data:`RUN_FILES` made from a finished run: a resumed run removes them, as they are of another state."""
+
+
+def run_files(out_dir: str | Path) -> list[str]:
+    """The names of :data:`RUN_FILES` that ``out_dir`` holds, in that order."""
+    return [name for name in RUN_FILES if (Path(out_dir) / name).exists()]
+
+
+def clear_run(out_dir: str | Path, names: tuple[str, ...] = RUN_FILES) -> None:
+    """Remove ``names`` (files or folders, default :data:`RUN_FILES`) from a run folder, and nothing else."""
+    for name in names:
+        path = Path(out_dir) / name
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        elif path.exists() or path.is_symlink():
+            path.unlink()
 
 
 def load_run(out_dir: str | Path) -> TrackedRun:
