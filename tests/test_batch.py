@@ -3,7 +3,9 @@
 The cluster tests run 4 tiny synthetic sequences (1 camera, 2-3 frames, exact
 masks, a 10 + 10 particle budget) on a LocalCluster of 2 worker processes,
 then on a ``dask scheduler`` / ``dask worker`` process pair on 127.0.0.1
-(plain TCP, and TLS with a throw-away self-signed certificate).
+(plain TCP, and TLS with a throw-away self-signed certificate). One test kills
+a worker with SIGKILL in the middle of a 120-frame job and checks that the job
+resumes on the other worker to the undisturbed run's outputs.
 """
 
 from __future__ import annotations
@@ -469,3 +471,61 @@ scheduler = "{address}"
     if files is not None:  # the scheduler refuses a client without the certificate
         with pytest.raises(InputError, match="tls_ca_file"):
             batch_command([str(manifest)], tls_ca_file=tmp_path / "nope.pem")
+
+
+# --------------------------------------------------------------------------- a worker killed mid-job
+
+
+def _long_sequence(src: Path, dest: Path, n_frames: int) -> Path:
+    """``src``'s frames repeated (0, 1, 2, 1, 0, 1, ...) to ``n_frames``: a long sequence without rendering one."""
+    shutil.copytree(src, dest, ignore=shutil.ignore_patterns("images", "masks", "groundtruth.csv"))
+    n = len(list((src / "images" / "C1").glob("*.png")))
+    cycle = [*range(n), *range(n - 2, 0, -1)]
+    for folder in ("images", "masks"):
+        (dest / folder / "C1").mkdir(parents=True)
+        for f in range(n_frames):
+            shutil.copyfile(src / folder / "C1" / f"{cycle[f % len(cycle)]:06d}.png", dest / folder / "C1" / f"{f:06d}.png")
+    (dest / "sequence.toml").write_text(f'[sequence]\nname = "long"\nfps = 60.0\nframes = {n_frames}\n')
+    return dest
+
+
+def test_a_job_survives_its_worker_killed_mid_run(data: Path, tmp_path: Path) -> None:
+    """Issue 25, item 19: SIGKILL the worker in the middle of a tracking job (a LocalCluster of 2 one-thread
+    workers on 127.0.0.1). Dask gives the job to the other worker, which resumes it from its checkpoint, and
+    the outputs are those of an undisturbed run: joints3d.csv, angles.csv and every track.npz array but the
+    wall times."""
+    import threading
+
+    seq = _long_sequence(data / "s1", tmp_path / "long", 120)
+    config = TrackConfig(coarse=10, fine=10, checkpoint_every=5)
+    jobs = plan_jobs([SequenceSpec(seq, "long")], tmp_path / "runs", {"coarse": 10, "fine": 10, "checkpoint_every": 5})
+    out = jobs[0].out
+    reference = tmp_path / "reference"
+    track_sequence(seq, reference, config)  # undisturbed, in this process (also compiles the cached kernels)
+
+    with open_client(DaskSettings(workers=2), 2) as client:
+        pids = client.run(os.getpid)  # worker address -> process id
+        results: list = []
+        runner = threading.Thread(target=lambda: results.extend(run_batch(jobs, client)))
+        runner.start()
+        deadline = time.monotonic() + 40
+        while not (out / CHECKPOINT / "state.npz").is_file() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        (killed,) = [address for address, keys in client.processing().items() if keys]
+        os.kill(pids[killed], signal.SIGKILL)
+        assert not (out / "track.npz").exists(), "the job ended before its worker was killed"
+        with np.load(out / CHECKPOINT / "state.npz") as npz:
+            assert 5 <= int(npz["done"]) < 120  # killed between checkpoints, mid-run
+        runner.join(timeout=60)
+        assert not runner.is_alive()
+        survivors = set(client.run(os.getpid))
+    assert killed not in survivors
+    (result,) = results
+    assert result.status == "resumed" and result.metrics["frames"] == 120, result
+    assert (out / "joints3d.csv").read_bytes() == (reference / "joints3d.csv").read_bytes()
+    assert (out / "angles.csv").read_bytes() == (reference / "angles.csv").read_bytes()
+    with np.load(out / "track.npz") as a, np.load(reference / "track.npz") as b:
+        assert set(a.files) == set(b.files)
+        for key in a.files:
+            if key != "seconds":
+                np.testing.assert_array_equal(a[key], b[key], err_msg=key)
