@@ -683,6 +683,13 @@ def _to_truncated_video(seq: Path) -> None:
     (seq / "video" / "C1.avi").write_bytes(data[: len(data) * 3 // 5])
 
 
+def _to_metres_without_units(seq: Path) -> None:
+    from markerless.io.calibration import format_calibration, load_calibration
+
+    text = format_calibration(load_calibration(seq / "calibration.toml"), units="m")
+    (seq / "calibration.toml").write_text(text.replace('[metadata]\nunits = "m"\n', ""))
+
+
 BAD_SEQUENCES = {  # what is broken -> (edit, extra options, words the one-line error must hold)
     "calibration.toml missing": (lambda s: (s / "calibration.toml").unlink(), [], "missing calibration.toml"),
     "calibration.toml not TOML": (lambda s: (s / "calibration.toml").write_text("[cam_0\n"), [], "not valid TOML"),
@@ -690,6 +697,14 @@ BAD_SEQUENCES = {  # what is broken -> (edit, extra options, words the one-line 
                                   "camera 'C1', field 'cam_0.distortions': missing field"),
     "calibration NaN": (lambda s: _sub(s / "calibration.toml", r"translation = \[[^,]+,", "translation = [nan,"), [],
                         "field 'cam_0.translation': numbers must be finite"),
+    "calibration in metres without units": (_to_metres_without_units, [], "calibration.toml, field "
+                                            "'metadata.units': the cameras lie within 7 mm of each other (C1 to C2); "
+                                            'a rig that sees a whole person spans metres: looks like metres: add '
+                                            '[metadata] units = "m"'),
+    "calibration of another resolution": (
+        lambda s: _sub(s / "calibration.toml", r"matrix = \[\[([^,]+), 0.0, [^\]]+\]", r"matrix = [[\1, 0.0, 95.5]"),
+        [], "camera 'C1', field 'cam_0.matrix': the principal point (95.5, 23.5) lies outside the 64x48 image; "
+            "was the camera calibrated at another resolution (about 192x48)?"),
     "camera without images": (lambda s: (s / "images" / "C2").rename(s / "images" / "cam2"), [],
                               "camera 'C2': no video/C2.mp4"),
     "wrong image size": (lambda s: __import__("cv2").imwrite(str(s / "images" / "C1" / "000000.png"),
