@@ -53,7 +53,7 @@ class TrackResult:
     n_evaluations: np.ndarray  # (F,)
     seconds: np.ndarray  # (F,) filter time per frame
     empty_views: np.ndarray  # (F,) views with no foreground: > 0 marks a low-confidence frame
-    damaged_images: np.ndarray  # (F, V) bool: the view's image could not be read (or had the wrong size); its mask was
+    damaged_images: np.ndarray  # (F, V) bool: the view's image was unreadable (or wrongly sized); its mask was used
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)  # (F, ...) each
 
 
@@ -146,7 +146,8 @@ class _Recorder:
         r = self.result(since)
         return dict(frames=r.frames, states=r.states, joints3d=r.joints3d, log_likelihood=r.log_likelihood,
                     n_evaluations=r.n_evaluations, seconds=r.seconds, empty_views=r.empty_views,
-                    damaged_images=r.damaged_images, dof_names=np.array(self.model.dof_names), joint_names=np.array(JOINT_NAMES),
+                    damaged_images=r.damaged_images, dof_names=np.array(self.model.dof_names),
+                    joint_names=np.array(JOINT_NAMES),
                     **{f"diag_{k}": v for k, v in r.diagnostics.items()})
 
     def restore(self, chunks: list[dict[str, np.ndarray]]) -> None:

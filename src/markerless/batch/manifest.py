@@ -139,7 +139,8 @@ def find_sequences(source: str | Path, base: Path | None = None) -> list[Path]:
         matches = [Path(p) for p in sorted(globlib.glob(str(path), recursive=True))]
         found = [p for m in matches if m.is_dir() for p in ([m] if _is_sequence(m) else _children(m))]
         if not found:
-            raise InputError(f"no sequence folder (with calibration.toml or intri.yml + extri.yml) matches {text!r}", path=path)
+            raise InputError(f"no sequence folder (with calibration.toml or intri.yml + extri.yml) matches "
+                             f"{text!r}", path=path)
     elif not path.is_dir():
         raise InputError("no such folder", path=path)
     elif _is_sequence(path):
@@ -147,8 +148,8 @@ def find_sequences(source: str | Path, base: Path | None = None) -> list[Path]:
     else:
         found = _children(path)
         if not found:
-            raise InputError("neither a sequence folder (no calibration.toml, or intri.yml + extri.yml) nor a folder of "
-                             "sequence folders", path=path)
+            raise InputError("neither a sequence folder (no calibration.toml, or intri.yml + extri.yml) nor a "
+                             "folder of sequence folders", path=path)
     return sorted({p.resolve() for p in found})
 
 
@@ -260,8 +261,8 @@ def parse_manifest(doc: Mapping[str, Any], path: str | Path) -> Manifest:
             raise InputError("missing", path=path, field=f"{at}.path")
         folder = _manifest_path(entry["path"], base, path=path, field=f"{at}.path")
         if not _is_sequence(folder):
-            raise InputError(f"{folder} is not a sequence folder (no calibration.toml, or intri.yml + extri.yml)", path=path,
-                             field=f"{at}.path")
+            raise InputError(f"{folder} is not a sequence folder (no calibration.toml, or intri.yml + extri.yml)",
+                             path=path, field=f"{at}.path")
         folder = folder.resolve()
         name = _check_name(entry.get("name", folder.name), path=path, field=f"{at}.name")
         specs.append(SequenceSpec(

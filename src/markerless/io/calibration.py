@@ -164,7 +164,7 @@ def parse_calibration(doc: Mapping[str, Any], path: str | Path | None = None, *,
 
 
 def _check_plausible(rig: Rig, advice, where) -> None:
-    """Raise the first fatal :func:`~markerless.cameras.rig_findings` of a rig, and warn of the others.
+    """Raise the first fatal :func:`~markerless.cameras.rig_findings` of a rig; without one, warn of each.
 
     ``advice(finding)`` is the format's way to fix a units mistake (or None);
     ``where(finding)`` the error's ``path``, ``camera`` and ``field``.
@@ -361,14 +361,14 @@ def load_easymocap(
         Image size.  EasyMocap files hold it only as the optional
         ``H_``/``W_`` entries, so give it here when they are missing; a
         given size overrides them.
-    fallback_size : callable, optional
-        ``fallback_size(name)``: the size of a camera whose file has no
-        ``H_``/``W_`` entries and that ``size`` does not give (a sequence
-        folder reads it from the camera's frames), or None if unknown.
     units : {"m", "mm"}
         Units of ``T_<name>``; EasyMocap uses metres.
     check : bool
         Judge the rig's plausibility (see :func:`parse_calibration`).
+    fallback_size : callable, optional
+        ``fallback_size(name)``: the size of a camera whose file has no
+        ``H_``/``W_`` entries and that ``size`` does not give (a sequence
+        folder reads it from the camera's frames), or None if unknown.
 
     Returns
     -------

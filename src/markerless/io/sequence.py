@@ -81,7 +81,6 @@ from markerless.io.keypoints import (
 from markerless.io.toml_text import toml_float, toml_string
 
 __all__ = [
-    "CALIBRATION_FILES",
     "CameraFiles",
     "IMAGE_SUFFIXES",
     "Sequence",
@@ -96,9 +95,6 @@ VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".avi", ".mov")
 IMAGE_SUFFIXES: tuple[str, ...] = (".png", ".jpg", ".jpeg")
 _FRAME_FILE = re.compile(r"^(\d+)\.(png|jpe?g)$", re.IGNORECASE)
 _DEFAULT_FPS = 60.0
-
-CALIBRATION_FILES: tuple[str, ...] = ("calibration.toml", "intri.yml", "extri.yml")
-"""A sequence folder's calibration: ``calibration.toml``, else EasyMocap's ``intri.yml`` + ``extri.yml``."""
 
 
 class SequenceWarning(InputWarning):
