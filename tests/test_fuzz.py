@@ -683,6 +683,13 @@ def _to_truncated_video(seq: Path) -> None:
     (seq / "video" / "C1.avi").write_bytes(data[: len(data) * 3 // 5])
 
 
+def _to_metres_without_units(seq: Path) -> None:
+    from markerless.io.calibration import format_calibration, load_calibration
+
+    text = format_calibration(load_calibration(seq / "calibration.toml"), units="m")
+    (seq / "calibration.toml").write_text(text.replace('[metadata]\nunits = "m"\n', ""))
+
+
 BAD_SEQUENCES = {  # what is broken -> (edit, extra options, words the one-line error must hold)
     "calibration.toml missing": (lambda s: (s / "calibration.toml").unlink(), [], "missing calibration.toml"),
     "calibration.toml not TOML": (lambda s: (s / "calibration.toml").write_text("[cam_0\n"), [], "not valid TOML"),
@@ -690,6 +697,14 @@ BAD_SEQUENCES = {  # what is broken -> (edit, extra options, words the one-line 
                                   "camera 'C1', field 'cam_0.distortions': missing field"),
     "calibration NaN": (lambda s: _sub(s / "calibration.toml", r"translation = \[[^,]+,", "translation = [nan,"), [],
                         "field 'cam_0.translation': numbers must be finite"),
+    "calibration in metres without units": (_to_metres_without_units, [], "calibration.toml, field "
+                                            "'metadata.units': the cameras lie within 7 mm of each other (C1 to C2); "
+                                            'a rig that sees a whole person spans metres: looks like metres: add '
+                                            '[metadata] units = "m"'),
+    "calibration of another resolution": (
+        lambda s: _sub(s / "calibration.toml", r"matrix = \[\[([^,]+), 0.0, [^\]]+\]", r"matrix = [[\1, 0.0, 95.5]"),
+        [], "camera 'C1', field 'cam_0.matrix': the principal point (95.5, 23.5) lies outside the 64x48 image; "
+            "was the camera calibrated at another resolution (about 192x48)?"),
     "camera without images": (lambda s: (s / "images" / "C2").rename(s / "images" / "cam2"), [],
                               "camera 'C2': no video/C2.mp4"),
     "wrong image size": (lambda s: __import__("cv2").imwrite(str(s / "images" / "C1" / "000000.png"),
@@ -763,3 +778,27 @@ def test_track_reports_a_damaged_frame_in_one_line(tiny_sequence: Path, tmp_path
     assert "SequenceWarning" not in result.output and "warnings.warn" not in result.output
     assert "tracked 1 of 3 frames (a frame could not be read" in " ".join(result.stdout.split())
     assert len((tmp_path / "out" / "joints3d.csv").read_text().splitlines()) == 2  # header + frame 0
+
+
+def test_track_names_a_damaged_image_beside_its_mask_and_records_it(tiny_sequence: Path, tmp_path: Path) -> None:
+    """Issue 25, item 8: an image that cannot be decoded, where masks are given, is one `warning:` line naming the
+    file and frame; the frame is tracked from its mask and marked in track.npz's ``damaged_images (F, V)``."""
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from markerless.cli import app
+
+    seq = tmp_path / "seq"
+    shutil.copytree(tiny_sequence, seq)
+    (seq / "images" / "C2" / "000001.png").write_bytes(b"\x89PNG\r\n\x1a\n damaged")
+    result = CliRunner().invoke(app, ["track", str(seq), "--out", str(tmp_path / "out"), "--coarse", "5",
+                                      "--fine", "5"])
+    assert result.exit_code == 0, result.output
+    warning_lines = [" ".join(line.split()) for line in result.stderr.splitlines() if "warning" in line.lower()]
+    assert warning_lines == [f"warning: {seq / 'images' / 'C2' / '000001.png'}, camera 'C2', frame 1: cannot read "
+                             "this image (truncated or damaged file); its mask is used, so the frame is kept"]
+    assert "tracked 3 of 3 frames;" in " ".join(result.stdout.split())
+    with np.load(tmp_path / "out" / "track.npz") as npz:
+        assert list(npz["views"]) == ["C1", "C2"]
+        np.testing.assert_array_equal(npz["damaged_images"], [[False, False], [False, True], [False, False]])

@@ -37,6 +37,7 @@ from markerless.errors import InputError
 from markerless.export import write_model_bvh
 from markerless.first_pose import first_pose, write_init
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter
+from markerless.io.run import DERIVED_FILES, clear_run, run_files
 from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
 from markerless.likelihood import FrameScore, make_likelihood
@@ -54,6 +55,7 @@ class TrackResult:
     n_evaluations: np.ndarray  # (F,)
     seconds: np.ndarray  # (F,) filter time per frame
     empty_views: np.ndarray  # (F,) views with no foreground: > 0 marks a low-confidence frame
+    damaged_images: np.ndarray  # (F, V) bool: the view's image was unreadable (or wrongly sized); its mask was used
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)  # (F, ...) each
 
 
@@ -100,18 +102,20 @@ def angles_row(model: BodyModel, frame: int, state: np.ndarray) -> list:
 class _Recorder:
     """The per-frame results of a run so far, as lists that become ``track.npz`` arrays."""
 
-    KEYS = ("frames", "states", "log_likelihood", "n_evaluations", "seconds", "empty_views")
+    KEYS = ("frames", "states", "log_likelihood", "n_evaluations", "seconds", "empty_views", "damaged_images")
 
-    def __init__(self, model: BodyModel) -> None:
+    def __init__(self, model: BodyModel, n_views: int) -> None:
         self.model = model
+        self.n_views = n_views
         self.lists: dict[str, list] = {k: [] for k in self.KEYS}
         self.diags: dict[str, list] = {}
 
     def __len__(self) -> int:
         return len(self.lists["frames"])
 
-    def append(self, f: int, step, seconds: float, empty_views: int) -> None:
-        for key, value in zip(self.KEYS, (f, step.estimate, step.log_likelihood, step.n_evaluations, seconds, empty_views)):
+    def append(self, f: int, step, seconds: float, empty_views: int, damaged: np.ndarray) -> None:
+        for key, value in zip(self.KEYS, (f, step.estimate, step.log_likelihood, step.n_evaluations, seconds,
+                                          empty_views, damaged)):
             self.lists[key].append(value)
         for k, v in step.diagnostics.items():
             if np.size(v) <= self.model.D:  # scalars and states; particle clouds are not kept
@@ -129,6 +133,7 @@ class _Recorder:
             n_evaluations=np.array(rows["n_evaluations"], dtype=np.int64),
             seconds=np.array(rows["seconds"], dtype=np.float64),
             empty_views=np.array(rows["empty_views"], dtype=np.int64),
+            damaged_images=np.array(rows["damaged_images"], dtype=bool).reshape(F, self.n_views),
             diagnostics={k: np.array(v[since:]) for k, v in self.diags.items()},
         )
 
@@ -137,7 +142,8 @@ class _Recorder:
         r = self.result(since)
         return dict(frames=r.frames, states=r.states, joints3d=r.joints3d, log_likelihood=r.log_likelihood,
                     n_evaluations=r.n_evaluations, seconds=r.seconds, empty_views=r.empty_views,
-                    dof_names=np.array(self.model.dof_names), joint_names=np.array(JOINT_NAMES),
+                    damaged_images=r.damaged_images, dof_names=np.array(self.model.dof_names),
+                    joint_names=np.array(JOINT_NAMES),
                     **{f"diag_{k}": v for k, v in r.diagnostics.items()})
 
     def restore(self, chunks: list[dict[str, np.ndarray]]) -> None:
@@ -193,6 +199,30 @@ def _resume(out: Path, config: TrackConfig, recorder: _Recorder, flt) -> np.rand
     return rng
 
 
+def _prepare_output(out: Path, resume: bool, overwrite: bool) -> bool:
+    """Make ``out`` ready for a run; True when the run resumes from a checkpoint there.
+
+    With ``resume`` and a checkpoint, the run continues; the files made from a
+    finished run (:data:`~markerless.io.run.DERIVED_FILES`) are removed. Otherwise
+    ``out`` must hold none of :data:`~markerless.io.run.RUN_FILES`, unless
+    ``overwrite`` (or ``resume`` of a run stopped before its first checkpoint,
+    which left no ``track.npz``): those files, and only those, are removed first.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    if resume and (out / CHECKPOINT / "state.npz").is_file():
+        clear_run(out, DERIVED_FILES)
+        return True
+    held = run_files(out)
+    if held and not overwrite and resume and "track.npz" in held:
+        raise InputError("holds a finished run, with no checkpoint to resume from; pass --overwrite to track it "
+                         "again", path=out, field="--resume")
+    if held and not overwrite and not resume:
+        raise InputError(f"already holds a run ({', '.join(held)}); pass --overwrite to replace it, or --resume "
+                         "to continue an interrupted one", path=out, field="--out")
+    clear_run(out)
+    return False
+
+
 def track_sequence(
     seq_path: str | Path,
     out: str | Path,
@@ -201,6 +231,7 @@ def track_sequence(
     resume: bool = False,
     collectors: SequenceOf[Callable[..., None]] = (),
     started: Callable[[int, int], None] | None = None,
+    overwrite: bool = False,
     say: Callable[[str], None] | None = None,
 ) -> TrackResult:
     """Track a sequence folder and write the outputs of DESIGN.md §5 into ``out``.
@@ -211,7 +242,9 @@ def track_sequence(
     included): viewers and loggers watch the run without touching it. With
     ``resume``, a run interrupted in ``out`` continues from its last checkpoint
     (or from the start if it had none) and ends with the same outputs as an
-    uninterrupted run (all but the wall times in ``seconds``). ``started(first, stop)``
+    uninterrupted run (all but the wall times in ``seconds``). A folder that holds
+    another run is refused unless ``overwrite``, which removes that run's files
+    (:data:`~markerless.io.run.RUN_FILES`, nothing else) first. ``started(first, stop)``
     is called once the sequence is open and checked and the run is set up, before
     frame ``first`` is tracked (``stop``: the frame it ends before): a progress bar
     shown from there on never stands empty above a message about bad input.
@@ -220,11 +253,14 @@ def track_sequence(
     """
     seq_path, out = Path(seq_path), Path(out)
     sequence = open_sequence(seq_path)
+    if config.start >= sequence.n_frames:
+        raise InputError(f"start = {config.start} is past the end: the sequence has {sequence.n_frames} frames "
+                         f"(0 to {sequence.n_frames - 1})", path=seq_path, field="start")
     views = config.views or sequence.camera_names
     unknown = [v for v in views if v not in sequence.camera_names]
     if unknown:
         raise InputError(f"unknown cameras {unknown}; the sequence has {list(sequence.camera_names)}",
-                         path=seq_path / "calibration.toml", field="views")
+                         path=sequence.calibration_path, field="views")
     rig = sequence.rig.subset(list(views))
     pose = first_pose(sequence, config, tuple(views))
     if pose.source != "file" and say is not None:
@@ -240,17 +276,17 @@ def track_sequence(
     delta = load_delta(model, config.delta_file or None) * config.delta_scale
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     flt = make_filter(config, model, delta, n_views=len(views))
-    recorder = _Recorder(model)
+    recorder = _Recorder(model, len(views))
     extra = dict(init_residuals_mm=residuals, init_frame=np.array(pose.frame), init_source=np.array(pose.source),
                  init_confidence=np.array(pose.confidence), init_ambiguous=np.array(pose.ambiguous),
                  delta=delta, views=np.array(views), fps=np.array(float(sequence.fps)),
                  likelihood_backend=np.array(likelihood.backend),
                  **subject_arrays(model, config.body))
 
-    out.mkdir(parents=True, exist_ok=True)
+    resuming = _prepare_output(out, resume, overwrite)
     fitted = np.where(np.isnan(pose.joints), joint_positions(model, state0[None])[0], pose.joints)
     write_init(out / "init_joints.csv", replace(pose, joints=fitted))  # what the run started from
-    if resume and (out / CHECKPOINT / "state.npz").is_file():
+    if resuming:
         rng = _resume(out, config, recorder, flt)
     else:
         rng = np.random.default_rng(config.seed)
@@ -268,7 +304,7 @@ def track_sequence(
             t0 = time.perf_counter()
             step = flt.step(FrameScore(likelihood, obs))
             dt = time.perf_counter() - t0
-            recorder.append(f, step, dt, empty)
+            recorder.append(f, step, dt, empty, np.array([(v, f) in sequence.damaged for v in views]))
             jcsv.write(f, joint_positions(model, step.estimate[None])[0])
             acsv.write_row(angles_row(model, f, step.estimate))
             if len(recorder) % config.checkpoint_every == 0:
