@@ -14,6 +14,7 @@ from markerless.cameras import default_rig
 from markerless.cli import app
 from markerless.config import TrackConfig
 from markerless.io.calibration import format_calibration
+from markerless.io.joints_csv import read_joints_csv, write_joints_csv
 from markerless.mocap import motion_joints
 from markerless.schema import settings_of
 from markerless.synth.gait import gait_motion
@@ -137,6 +138,8 @@ def test_a_start_past_the_end_is_an_error_and_an_empty_run_is_named(seq, tmp_pat
     broken = tmp_path / "broken"
     shutil.copytree(seq, broken)
     (broken / "masks" / "C1" / "000002.png").write_bytes(b"not a PNG")
+    frames, truth = read_joints_csv(broken / "groundtruth.csv")
+    write_joints_csv(broken / "init_joints.csv", truth[frames == 2], [2])  # the first pose of frame 2 is given
     out = tmp_path / "empty"
     result = _run("track", broken, "--out", out, *SMALL[:4], "--start", "2")
     assert result.exit_code == 0 and "tracked 0 of 1 frames (a frame could not be read" in _words(result)
@@ -166,15 +169,15 @@ def test_tracking_into_a_folder_that_holds_a_run(seq, tmp_path):
     result = _run("track", seq, "--out", out, *SMALL, "--seed", "1")
     assert result.exit_code == 2
     assert (f"error: {out}, field '--out': already holds a run (joints3d.csv, angles.csv, track.npz, motion.bvh, "
-            "run.toml, metrics.json, overlay); pass --overwrite to replace it, or --resume to continue an "
+            "run.toml, init_joints.csv, metrics.json, overlay); pass --overwrite to replace it, or --resume to continue an "
             "interrupted one") in _words(result)
     assert (out / "joints3d.csv").read_bytes() == first and (out / "metrics.json").exists()
     result = _run("track", seq, "--out", out, *SMALL, "--resume")
     assert result.exit_code == 2 and "holds a finished run, with no checkpoint to resume from" in _words(result)
     result = _run("track", seq, "--out", out, *SMALL, "--overwrite")
     assert result.exit_code == 0, result.output
-    assert sorted(p.name for p in out.iterdir()) == ["angles.csv", "joints3d.csv", "motion.bvh", "notes.txt",
-                                                     "run.toml", "track.npz"]
+    assert sorted(p.name for p in out.iterdir()) == ["angles.csv", "init_joints.csv", "joints3d.csv", "motion.bvh",
+                                                     "notes.txt", "run.toml", "track.npz"]
     assert (out / "joints3d.csv").read_bytes() == first
 
     # --resume: a run killed after its first frame's checkpoint continues to the same outputs
