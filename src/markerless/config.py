@@ -151,6 +151,11 @@ class TrackConfig:
     device: str = setting("cpu", "Where the likelihood runs; cuda needs an NVIDIA GPU and markerless[cuda] (without "
                           "a GPU it warns and runs on the CPU).", choices(DEVICES), cli="--device")
     checkpoint_every: int = setting(25, "Frames between checkpoints.", COUNT, cli="--checkpoint-every")
+    shape_frames: int = setting(0, "Frames tracked first to fit the body's radii to the silhouettes, before the run "
+                                "(markerless.shape; 0: the radii scale with the body's size).", NON_NEGATIVE,
+                                cli="--shape-frames")
+    shape: str = setting("", "An earlier run's folder whose body radii this run takes (instead of fitting its own).",
+                         cli="--shape")
 
     def __post_init__(self) -> None:
         check_fields(self)

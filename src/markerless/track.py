@@ -2,7 +2,8 @@
 
 Stages, in order (DESIGN.md §1): open and validate the sequence → the first
 pose, from ``init_joints.csv`` or found from the images (:mod:`markerless.first_pose`)
-→ fit the subject to it → build the likelihood and the filter → for each frame,
+→ fit the subject to it (and its radii to the first frames' silhouettes,
+:func:`body_shape`) → build the likelihood and the filter → for each frame,
 observe (masks, edge maps) and step the filter → write the results.
 
 Results are written as frames complete: ``joints3d.csv`` and ``angles.csv``
@@ -42,6 +43,7 @@ from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
 from markerless.likelihood import FrameScore, make_likelihood
 from markerless.observe import iter_observations, prefetch
+from markerless.shape import fit_radii
 
 
 @dataclass
@@ -79,6 +81,49 @@ def subject_arrays(model: BodyModel, body: str) -> dict[str, np.ndarray]:
         subject_offsets=model.offsets,
         subject_radius_scale=model.radii[:, 0] / preset.radii[:, 0],
     )
+
+
+SHAPE_STREAM = 2
+"""The run's seed and this number seed the shape fit's own track of the first frames."""
+
+
+def body_shape(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, model: BodyModel,
+               state0: np.ndarray, delta: np.ndarray) -> tuple[BodyModel, np.ndarray]:
+    """The subject with the radii of ``config.shape`` (an earlier run) or fitted over ``config.shape_frames``.
+
+    The fit tracks the first frames with ``model`` (its own generator, so the run
+    itself draws as it would without), then :func:`markerless.shape.fit_radii`
+    finds per-part factors on the radii from those estimates. Returns the model
+    and the factors ``(K,)`` (ones when neither is asked for).
+    """
+    if config.shape:
+        earlier = Path(config.shape) / "track.npz"
+        try:
+            with np.load(earlier, allow_pickle=False) as npz:
+                scale = np.asarray(npz["subject_radius_scale"], dtype=np.float64)
+        except (OSError, KeyError, ValueError) as exc:
+            raise InputError(f"cannot read the earlier run's radii: {exc}", path=earlier, field="shape") from None
+        if scale.shape != (model.K,):
+            raise InputError(f"holds radii for {scale.shape[0]} parts, the body model has {model.K}", path=earlier,
+                             field="shape")
+        factor = scale / subject_arrays(model, config.body)["subject_radius_scale"]
+        return model.with_sizes(radius_scale=factor), factor
+    if config.shape_frames == 0:
+        return model, np.ones(model.K)
+    rig = sequence.rig.subset(list(views))
+    flt = make_filter(config, model, delta, n_views=len(views))
+    flt.initialise(state0, np.random.default_rng([config.seed, SHAPE_STREAM]))
+    likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
+    stop = min(config.start + config.shape_frames, sequence.n_frames)
+    frames = [(obs, flt.step(FrameScore(likelihood, obs)).estimate)
+              for _, obs in iter_observations(sequence, config.observe_params, views, config.start, stop)]
+
+    def total(m: BodyModel) -> float:
+        lik = make_likelihood(config.likelihood, m, rig, config.likelihood_settings, config.device)
+        return sum(float(lik(x[None], obs).total[0]) for obs, x in frames)
+
+    factor = fit_radii(model, total)
+    return model.with_sizes(radius_scale=factor), factor
 
 
 def _savez_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -274,13 +319,14 @@ def track_sequence(
                 f"{pose.confidence:.2f}{doubt}")
     model, state0, residuals = initial_subject(load_preset(config.body), pose.joints)
     delta = load_delta(model, config.delta_file or None) * config.delta_scale
+    model, radius_factor = body_shape(sequence, tuple(views), config, model, state0, delta)
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     flt = make_filter(config, model, delta, n_views=len(views))
     recorder = _Recorder(model, len(views))
     extra = dict(init_residuals_mm=residuals, init_frame=np.array(pose.frame), init_source=np.array(pose.source),
                  init_confidence=np.array(pose.confidence), init_ambiguous=np.array(pose.ambiguous),
                  delta=delta, views=np.array(views), fps=np.array(float(sequence.fps)),
-                 likelihood_backend=np.array(likelihood.backend),
+                 likelihood_backend=np.array(likelihood.backend), shape_radius_factor=radius_factor,
                  **subject_arrays(model, config.body))
 
     resuming = _prepare_output(out, resume, overwrite)
