@@ -203,3 +203,53 @@ def test_markerless_init_writes_the_pose_and_an_overlay(seq, tmp_path):
     assert again.exit_code != 0 and "--force" in again.output
     past = runner.invoke(app, ["init", str(seq), "--frame", "99", "--out", str(tmp_path / "x.csv")])
     assert past.exit_code != 0 and "20 frames" in past.output
+
+
+@pytest.fixture(scope="module")
+def jump(tmp_path_factory) -> Path:
+    """A walk whose person jumps 0.7 m sideways at frame 20 (a cut in the video)."""
+    out = tmp_path_factory.mktemp("jump") / "walk"
+    joints = motion_joints(gait_motion(n_frames=50, fps=60.0))
+    joints[20:] += np.array([0.0, 700.0, 0.0])
+    synthesize(joints, 60.0, out, default_rig(4), SynthSettings(masks="exact", seed=9), name="jump",
+               rng=np.random.default_rng(9))
+    return out
+
+
+def test_a_track_knocked_off_its_person_finds_him_again(jump, tmp_path):
+    _, truth = read_joints_csv(jump / "groundtruth.csv")
+    settings = dict(coarse=100, fine=150)
+    lost = track_sequence(jump, tmp_path / "off", TrackConfig(**settings, recover=False))
+    found = track_sequence(jump, tmp_path / "on", TrackConfig(**settings))
+    after = slice(25, 50)  # from 5 frames after the jump
+    err = lambda r: np.linalg.norm(r.joints3d[after] - truth[after], axis=2).mean()  # noqa: E731
+    assert err(lost) > 100.0 and err(found) < 60.0
+    assert not found.lost[:20].any() and found.recovered[20:30].any() and not lost.recovered.any()
+    with np.load(tmp_path / "on" / "track.npz") as npz:
+        np.testing.assert_array_equal(npz["recovered"], found.recovered)
+
+
+def test_a_resumed_run_with_a_recovery_is_the_uninterrupted_one(jump, tmp_path):
+    config = TrackConfig(coarse=60, fine=80, checkpoint_every=10)
+    whole = track_sequence(jump, tmp_path / "whole", config)
+    assert whole.recovered.any()
+    import markerless.track as track_module
+
+    calls = {"n": 0}
+    real = track_module._write_checkpoint
+
+    def stop_after_third(*args, **kwargs):
+        real(*args, **kwargs)
+        calls["n"] += 1
+        if calls["n"] == 3:  # after frame 30: past the jump and its recovery
+            raise KeyboardInterrupt
+
+    track_module._write_checkpoint = stop_after_third
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            track_sequence(jump, tmp_path / "cut", config)
+    finally:
+        track_module._write_checkpoint = real
+    resumed = track_sequence(jump, tmp_path / "cut", config, resume=True)
+    np.testing.assert_array_equal(resumed.states, whole.states)
+    np.testing.assert_array_equal(resumed.recovered, whole.recovered)

@@ -151,6 +151,9 @@ class TrackConfig:
     device: str = setting("cpu", "Where the likelihood runs; cuda needs an NVIDIA GPU and markerless[cuda] (without "
                           "a GPU it warns and runs on the CPU).", choices(DEVICES), cli="--device")
     checkpoint_every: int = setting(25, "Frames between checkpoints.", COUNT, cli="--checkpoint-every")
+    recover: bool = setting(True, "Notice a lost track (its log-likelihood far below its running level, or its "
+                            "joints off the silhouettes) and search the frame for the person again "
+                            "(markerless.recovery).", cli="--recover/--no-recover", before=False)
     shape_frames: int = setting(0, "Frames tracked first to fit the body's radii to the silhouettes, before the run "
                                 "(markerless.shape; 0: the radii scale with the body's size).", NON_NEGATIVE,
                                 cli="--shape-frames")

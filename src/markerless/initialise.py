@@ -386,7 +386,7 @@ class PoseSearch:
 
 def search_pose(score: ScoreFn, model: BodyModel, prior: NDArray[np.float64], centre: NDArray[np.float64],
                 rng: np.random.Generator, settings: InitSettings = InitSettings(),
-                travel: NDArray[np.float64] | None = None) -> PoseSearch:
+                travel: NDArray[np.float64] | None = None, heading0: float = 0.0) -> PoseSearch:
     """The best state for one frame: prior poses × headings at the blob, refined sector by sector.
 
     The scan's hypotheses are kept apart by heading: each of ``settings.sectors``
@@ -404,9 +404,10 @@ def search_pose(score: ScoreFn, model: BodyModel, prior: NDArray[np.float64], ce
     settings: the search's sizes.
     travel: (2,) the direction the person walks on the floor, or None: the winner
         then faces within 90° of it.
+    heading0: the first of the evenly spaced headings tried (rad).
     """
     ix, iy, iz, iyaw = (model.dof_index(n) for n in ("root_tx", "root_ty", "root_tz", "root_yaw"))
-    headings = 2 * np.pi * np.arange(settings.headings) / settings.headings  # (Hd,)
+    headings = heading0 + 2 * np.pi * np.arange(settings.headings) / settings.headings  # (Hd,)
     hyp = np.repeat(prior, settings.headings, axis=0)  # (P·Hd, D)
     hyp[:, iyaw] = np.tile(headings, len(prior))
     hyp[:, ix], hyp[:, iy] = centre[0], centre[1]

@@ -43,6 +43,8 @@ from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
 from markerless.likelihood import FrameScore, make_likelihood
 from markerless.observe import iter_observations, prefetch
+from markerless.initialise import prior_states
+from markerless.recovery import LostDetector, joints_off_silhouettes, recover
 from markerless.shape import fit_radii
 
 
@@ -58,6 +60,9 @@ class TrackResult:
     seconds: np.ndarray  # (F,) filter time per frame
     empty_views: np.ndarray  # (F,) views with no foreground: > 0 marks a low-confidence frame
     damaged_images: np.ndarray  # (F, V) bool: the view's image was unreadable (or wrongly sized); its mask was used
+    off_silhouettes: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (F,) joints off the foreground
+    lost: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (F,) the track was lost there
+    recovered: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (F,) ... and found again
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)  # (F, ...) each
 
 
@@ -147,7 +152,8 @@ def angles_row(model: BodyModel, frame: int, state: np.ndarray) -> list:
 class _Recorder:
     """The per-frame results of a run so far, as lists that become ``track.npz`` arrays."""
 
-    KEYS = ("frames", "states", "log_likelihood", "n_evaluations", "seconds", "empty_views", "damaged_images")
+    KEYS = ("frames", "states", "log_likelihood", "n_evaluations", "seconds", "empty_views", "damaged_images",
+            "off_silhouettes", "lost", "recovered")
 
     def __init__(self, model: BodyModel, n_views: int) -> None:
         self.model = model
@@ -158,9 +164,12 @@ class _Recorder:
     def __len__(self) -> int:
         return len(self.lists["frames"])
 
-    def append(self, f: int, step, seconds: float, empty_views: int, damaged: np.ndarray) -> None:
+    def append(self, f: int, step, seconds: float, empty_views: int, damaged: np.ndarray,
+               track: tuple[float, bool, bool]) -> None:
+        """One frame: its step, filter time, empty views, damaged images (V,) and (joints off the
+        silhouettes, lost, recovered) of :class:`_Recovery`."""
         for key, value in zip(self.KEYS, (f, step.estimate, step.log_likelihood, step.n_evaluations, seconds,
-                                          empty_views, damaged)):
+                                          empty_views, damaged, *track)):
             self.lists[key].append(value)
         for k, v in step.diagnostics.items():
             if np.size(v) <= self.model.D:  # scalars and states; particle clouds are not kept
@@ -179,6 +188,8 @@ class _Recorder:
             seconds=np.array(rows["seconds"], dtype=np.float64),
             empty_views=np.array(rows["empty_views"], dtype=np.int64),
             damaged_images=np.array(rows["damaged_images"], dtype=bool).reshape(F, self.n_views),
+            off_silhouettes=np.array(rows["off_silhouettes"], dtype=np.float64),
+            lost=np.array(rows["lost"], dtype=bool), recovered=np.array(rows["recovered"], dtype=bool),
             diagnostics={k: np.array(v[since:]) for k, v in self.diags.items()},
         )
 
@@ -187,7 +198,8 @@ class _Recorder:
         r = self.result(since)
         return dict(frames=r.frames, states=r.states, joints3d=r.joints3d, log_likelihood=r.log_likelihood,
                     n_evaluations=r.n_evaluations, seconds=r.seconds, empty_views=r.empty_views,
-                    damaged_images=r.damaged_images, dof_names=np.array(self.model.dof_names),
+                    damaged_images=r.damaged_images, off_silhouettes=r.off_silhouettes, lost=r.lost,
+                    recovered=r.recovered, dof_names=np.array(self.model.dof_names),
                     joint_names=np.array(JOINT_NAMES),
                     **{f"diag_{k}": v for k, v in r.diagnostics.items()})
 
@@ -199,11 +211,64 @@ class _Recorder:
         self.diags = {k[5:]: [row for c in chunks for row in c[k]] for k in diag_keys}
 
 
+RECOVER_STREAM = 3
+"""The run's seed and this number seed the searches for a lost person."""
+
+
+class _Recovery:
+    """The lost-track detector of a run, its searches and the last good state (:mod:`markerless.recovery`)."""
+
+    def __init__(self, config: TrackConfig, model: BodyModel, rig, state0: np.ndarray) -> None:
+        self.enabled = config.recover and len(rig) >= 2
+        self.model, self.rig, self.seed = model, rig, config.seed
+        self.detector = LostDetector()
+        self.rng = np.random.default_rng([config.seed, RECOVER_STREAM])
+        self.last_good = state0
+        self._prior: np.ndarray | None = None
+
+    def after_step(self, f: int, step, obs, score, flt, rng) -> tuple[object, tuple[float, bool, bool]]:
+        """The step as it stands after the lost-track check, and (joints off, lost, recovered)."""
+        off = joints_off_silhouettes(self.rig, obs.masks, joint_positions(self.model, step.estimate[None])[0])
+        if not self.enabled or not obs.masks.any(axis=(1, 2)).all():  # a view without the person tells nothing
+            return step, (off, False, False)
+        if not self.detector.update(step.log_likelihood, off):
+            self.last_good = step.estimate
+            return step, (off, False, False)
+        if self._prior is None:
+            self._prior = prior_states(self.model)
+        found = recover(score, self.model, self.rig, obs.masks, self.last_good, self._prior, self.rng, frame=f)
+        if found is None or found.log_likelihood <= step.log_likelihood:
+            return step, (off, True, False)
+        flt.initialise(found.state, rng)  # the filter starts again from the person found
+        self.detector.found(found.log_likelihood)
+        self.last_good = found.state
+        off = joints_off_silhouettes(self.rig, obs.masks, joint_positions(self.model, found.state[None])[0])
+        return replace(step, estimate=found.state.copy(), log_likelihood=found.log_likelihood,
+                       n_evaluations=step.n_evaluations + found.evaluations), (off, True, True)
+
+    def restore(self, recorder: _Recorder, rng_state: dict) -> None:
+        """The detector and last good state as they were after the recorder's frames (a resumed run)."""
+        self.rng.bit_generator.state = rng_state
+        lists = recorder.lists
+        for ll, off, empty, lost, found, x in zip(lists["log_likelihood"], lists["off_silhouettes"],
+                                                   lists["empty_views"], lists["lost"], lists["recovered"],
+                                                   lists["states"]):
+            if not self.enabled or empty:
+                continue
+            if found:
+                self.detector.found(ll)
+            else:
+                self.detector.update(ll, off)
+            if not lost or found:
+                self.last_good = np.asarray(x)
+
+
 CHECKPOINT = "checkpoint"
 """The folder ``track --resume`` continues from; removed when a run completes."""
 
 
-def _write_checkpoint(out: Path, recorder: _Recorder, flt, rng: np.random.Generator, since: int) -> None:
+def _write_checkpoint(out: Path, recorder: _Recorder, flt, rng: np.random.Generator, since: int,
+                      recover_rng: np.random.Generator) -> None:
     """Save the frames since the last checkpoint, then the filter and generator state.
 
     Each checkpoint adds one small chunk file (the work is proportional to the
@@ -216,11 +281,14 @@ def _write_checkpoint(out: Path, recorder: _Recorder, flt, rng: np.random.Genera
     _savez_atomic(folder / f"frames_{done:09d}.npz", recorder.arrays(since))
     state = {f"filter_{k}": v for k, v in flt.get_state().items()}
     _savez_atomic(folder / "state.npz", {**state, "done": np.array(done),
-                                         "rng_state": np.array(json.dumps(rng.bit_generator.state))})
+                                         "rng_state": np.array(json.dumps(rng.bit_generator.state)),
+                                         "recover_rng_state": np.array(json.dumps(recover_rng.bit_generator.state))})
 
 
-def _resume(out: Path, config: TrackConfig, recorder: _Recorder, flt) -> np.random.Generator:
-    """Restore a run interrupted after its last checkpoint; returns its generator."""
+def _resume(out: Path, config: TrackConfig, recorder: _Recorder, flt,
+            recovery: _Recovery) -> np.random.Generator:
+    """Restore a run interrupted after its last checkpoint (filter, recorder, lost-track detector);
+    returns its generator."""
     folder = out / CHECKPOINT
     saved, _ = TrackConfig.from_toml(out / "run.toml")
     if saved != config:
@@ -241,6 +309,7 @@ def _resume(out: Path, config: TrackConfig, recorder: _Recorder, flt) -> np.rand
     rng = np.random.default_rng()
     rng.bit_generator.state = json.loads(str(state["rng_state"]))
     flt.set_state({k[7:]: v for k, v in state.items() if k.startswith("filter_")}, rng)
+    recovery.restore(recorder, json.loads(str(state["recover_rng_state"])))
     return rng
 
 
@@ -332,8 +401,9 @@ def track_sequence(
     resuming = _prepare_output(out, resume, overwrite)
     fitted = np.where(np.isnan(pose.joints), joint_positions(model, state0[None])[0], pose.joints)
     write_init(out / "init_joints.csv", replace(pose, joints=fitted))  # what the run started from
+    recovery = _Recovery(config, model, rig, state0)
     if resuming:
-        rng = _resume(out, config, recorder, flt)
+        rng = _resume(out, config, recorder, flt, recovery)
     else:
         rng = np.random.default_rng(config.seed)
         flt.initialise(state0, rng)
@@ -348,13 +418,14 @@ def track_sequence(
         for f, obs in prefetch(observations):  # the next frame is read while this one is tracked
             empty = int((~obs.masks.any(axis=(1, 2))).sum())  # views where the person is not seen
             t0 = time.perf_counter()
-            step = flt.step(FrameScore(likelihood, obs))
+            score = FrameScore(likelihood, obs)
+            step, tracked = recovery.after_step(f, flt.step(score), obs, score, flt, rng)
             dt = time.perf_counter() - t0
-            recorder.append(f, step, dt, empty, np.array([(v, f) in sequence.damaged for v in views]))
+            recorder.append(f, step, dt, empty, np.array([(v, f) in sequence.damaged for v in views]), tracked)
             jcsv.write(f, joint_positions(model, step.estimate[None])[0])
             acsv.write_row(angles_row(model, f, step.estimate))
             if len(recorder) % config.checkpoint_every == 0:
-                _write_checkpoint(out, recorder, flt, rng, since=saved)
+                _write_checkpoint(out, recorder, flt, rng, since=saved, recover_rng=recovery.rng)
                 saved = len(recorder)
             for collect in collectors:
                 collect(f, obs, step, model, rig)
