@@ -25,10 +25,10 @@ from markerless.body.model import BodyModel
 from markerless.cameras import Rig
 
 # The kernels run with fastmath (markerless.body.kernels.FASTMATH), which lets LLVM
-# contract, reassociate and vectorise (1.5x on the likelihood). It also assumes that
-# no value is NaN or infinite, so the kernels never make one: a point at depth 0 maps
-# to a pixel outside the image instead of to infinity, the coverage pixels come with
-# a count instead of NaN padding, and "no part" is BIG.
+# contract multiply-adds and use fast reciprocals (never reassociate: see there).
+# It also assumes that no value is NaN or infinite, so the kernels never make one:
+# a point at depth 0 maps to a pixel outside the image instead of to infinity, the
+# coverage pixels come with a count instead of NaN padding, and "no part" is BIG.
 BIG = 1e30
 """Stands for "infinitely far" inside the kernels."""
 

@@ -25,10 +25,14 @@ import numpy as np
 if TYPE_CHECKING:
     from markerless.body.model import BodyModel
 
-# fastmath lets LLVM contract, reassociate and vectorise. It also assumes that no
-# value is NaN or infinite: states must be finite (the filters' are: they are
-# clipped to the joint limits).
-FASTMATH = True
+# fastmath lets LLVM contract multiply-adds, use reciprocals and fast library
+# functions. It also assumes that no value is NaN or infinite: states must be
+# finite (the filters' are: they are clipped to the joint limits). It leaves out
+# 'reassoc': with it, a kernel loaded from numba's cache and the same kernel just
+# compiled differ in the last bit (seen on the likelihood), so a run resumed in a
+# new process would not repeat the run it continues; without it they agree bit
+# for bit, for 8% of the likelihood's speed (benchmarks/bench_likelihood.py).
+FASTMATH = {"nnan", "ninf", "nsz", "arcp", "afn", "contract"}
 PARALLEL = dict(parallel=True, cache=True, fastmath=FASTMATH)
 """numba options of a kernel over a batch (``prange`` over its rows)."""
 SERIAL = dict(cache=True, inline="always", fastmath=FASTMATH)
