@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from markerless.body import load_preset, part_poses
-from markerless.cameras import default_rig
+from markerless.cameras import Rig, default_rig
 from markerless.likelihood import (
     EdgeRegionLikelihood,
     LikelihoodSettings,
@@ -233,3 +233,31 @@ def test_frame_score_is_a_silhouette_probe_of_segment_points(model, rig, obs, tr
     points = np.stack([start, 0.5 * (start + end), end], axis=2)[np.arange(2)[:, None], parts]  # (2, 2, 3, 3)
     np.testing.assert_array_equal(hits, foreground_hits(rig, obs.masks, points))
     assert hits[0, 0, 1] == len(rig) and not hits[1].any()  # the torso's middle is seen; nothing of the far body
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("cls", [EdgeRegionLikelihood, SilhouetteLikelihood])
+def test_views_of_different_sizes_score_as_each_view_alone(model, true_state, cls, backend):
+    """A rig of mixed image sizes: each view's terms are those of the view alone at its own size.
+
+    C2 is cropped to 330×300, through the person, so that its silhouette reaches its image's
+    border (where the image ends, not an outline): its maps and coverage pixels must be its own.
+    """
+    base = default_rig(3)
+    rig = Rig((base[0], replace(base[1], size=(330, 300)), base[2]))
+    masks = render_silhouettes(model, true_state, rig)  # (3, 480, 640), C2 drawn in [:300, :330]
+    assert masks.shape == (3, 480, 640) and not masks[1, 300:].any() and not masks[1, :, 330:].any()
+    assert masks[1, :, 329].any()  # the person runs off C2's image
+    own = [masks[v, :h, :w] for v, (w, h) in enumerate(rig.sizes.tolist())]
+    obs = observe_frame(own)
+    assert obs.sizes.tolist() == [[640, 480], [330, 300], [640, 480]] and obs.image_size == (640, 480)
+    rng = np.random.default_rng(5)
+    states = model.clip(true_state + rng.normal(0, 1, (6, model.D)) * np.where(model.is_rotation, 0.1, 30.0))
+    together = cls(model, rig, SETTINGS, backend=backend)(states, obs).parts
+    alone = [cls(model, rig.subset([cam.name]), SETTINGS, backend=backend)(states, observe_frame(own[v][None])).parts
+             for v, cam in enumerate(rig)]
+    np.testing.assert_allclose(together, alone[0] + alone[1] + alone[2], rtol=0, atol=1e-12)
+    hits = foreground_hits(rig, obs.masks, part_poses(model, states)[1])  # (N, K) part origins
+    want = sum(foreground_hits(rig.subset([cam.name]), own[v][None], part_poses(model, states)[1])
+               for v, cam in enumerate(rig))
+    np.testing.assert_array_equal(hits, want)

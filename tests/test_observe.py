@@ -509,6 +509,27 @@ def test_observe_frame() -> None:
         observe_frame(half_plane())
 
 
+def test_views_of_different_sizes_keep_their_own_maps() -> None:
+    """Each view's maps are those of its own image, in the corner of arrays of the largest size."""
+    wide = half_plane()  # (40, 60)
+    small = np.ones((30, 45), bool)  # foreground up to its image's border: no outline there
+    small[:, :10] = False
+    obs = observe_frame([wide, small], region_blur=3)
+    assert obs.masks.shape == (2, 40, 60) and obs.sizes.tolist() == [[60, 40], [45, 30]]
+    assert obs.image_size == (60, 40)
+    for v, own in enumerate((wide, small)):
+        alone = observe_frame(own[None], region_blur=3)
+        h, w = own.shape
+        np.testing.assert_array_equal(obs.view_mask(v), own)
+        np.testing.assert_array_equal(obs.edges[v, :h, :w], alone.edges[0])
+        np.testing.assert_array_equal(obs.regions[v, :h, :w], alone.regions[0])
+        for array in (obs.masks, obs.edges, obs.regions):  # nothing beyond the view's own image
+            assert not array[v, h:].any() and not array[v, :, w:].any()
+    same = observe_frame([wide, wide])  # a list of one size: as the stacked array
+    assert same.sizes.tolist() == [[60, 40], [60, 40]]
+    np.testing.assert_array_equal(same.edges, observe_frame(np.stack([wide, wide])).edges)
+
+
 def test_observation_maps_lie_inside_zero_borders_without_a_copy() -> None:
     masks = np.stack([half_plane(), np.ones((40, 60), bool)])  # the second touches the image border
     built = observe_frame(masks, region_blur=3)

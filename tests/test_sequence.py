@@ -206,14 +206,15 @@ def test_unknown_camera_and_bad_range(tmp_path: Path) -> None:
         list(seq.iter_frames(start=2, stop=9))
 
 
-def test_cameras_of_different_sizes_stream_separately(tmp_path: Path) -> None:
+def test_cameras_of_different_sizes_stream_each_at_its_own_size(tmp_path: Path) -> None:
     root = make_image_sequence(
         tmp_path / "seq", {"C1": 2, "C2": 2}, sizes={"C1": (W, H), "C2": (32, 24)}
     )
     seq = open_sequence(root)
-    with pytest.raises(InputError, match="differ in image size"):
-        next(seq.iter_frames())
-    assert next(seq.iter_frames(["C2"]))[1].shape == (1, 24, 32, 3)
+    f, images = next(seq.iter_frames())
+    assert f == 0 and [im.shape for im in images] == [(H, W, 3), (24, 32, 3)]
+    np.testing.assert_array_equal(images[1], seq.read_frame("C2", 0))
+    assert next(seq.iter_frames(["C2"]))[1].shape == (1, 24, 32, 3)  # one size: one array, as before
 
 
 def test_extra_folder_is_warned_about(tmp_path: Path) -> None:

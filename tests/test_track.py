@@ -186,6 +186,43 @@ def test_resume_ignores_a_half_written_checkpoint_chunk(seq, tmp_path):
         np.testing.assert_array_equal(v, _arrays(cut)[k], err_msg=k)
 
 
+def _crop_camera(seq: Path, out: Path, camera: str, columns: int) -> Path:
+    """A copy of ``seq`` whose ``camera`` lost its last ``columns`` columns (as a 1088-wide sensor cut to 1080)."""
+    import shutil
+
+    import cv2
+
+    from markerless.io.calibration import load_calibration, save_calibration
+
+    shutil.copytree(seq, out)
+    rig = load_calibration(out / "calibration.toml")
+    cams = [replace(c, size=(c.size[0] - columns, c.size[1])) if c.name == camera else c for c in rig]
+    save_calibration(type(rig)(tuple(cams)), out / "calibration.toml")
+    for path in [*(out / "images" / camera).iterdir(), *(out / "masks" / camera).iterdir(),
+                 *(out / "background").glob(f"{camera}.*")]:
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        assert not (path.parent.name == camera and path.parent.parent.name == "masks" and image[:, -columns:].any())
+        path.unlink()
+        cv2.imwrite(str(path.with_suffix(".png")), image[:, :-columns])  # lossless: the pixels as they were
+    return out
+
+
+def test_cameras_of_different_sizes_track_each_at_its_own_size(seq, tmp_path):
+    """C2 cut 8 columns narrower (where the person never is): the run is the same run, bit for bit."""
+    from markerless.io.sequence import open_sequence
+
+    cropped = _crop_camera(seq, tmp_path / "cropped", "C2", 8)
+    assert [open_sequence(cropped).image_size(c) for c in ("C1", "C2")] == [(640, 480), (632, 480)]
+    config = TrackConfig(**SMALL, stop=4)
+    track_sequence(seq, tmp_path / "a", config)
+    track_sequence(cropped, tmp_path / "b", config)
+    a, b = _arrays(tmp_path / "a"), _arrays(tmp_path / "b")
+    for k, v in a.items():
+        np.testing.assert_array_equal(v, b[k], err_msg=k)
+    ma, mb = evaluate_run(tmp_path / "a", seq), evaluate_run(tmp_path / "b", cropped)
+    assert (ma.precision, ma.recall, ma.mpjpe_mm) == (mb.precision, mb.recall, mb.mpjpe_mm)
+
+
 def test_bad_views_named(seq, tmp_path):
     result = CliRunner().invoke(app, ["track", str(seq), "--out", str(tmp_path / "o"), "--views", "C9"])
     assert result.exit_code == 2

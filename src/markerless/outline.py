@@ -174,15 +174,20 @@ OUTLINE_LAYOUT = SampleLayout.regular(n_edge=12, n_region=3)
 def render_silhouettes(model: BodyModel, state: np.ndarray, rig: Rig, layout: SampleLayout = OUTLINE_LAYOUT) -> np.ndarray:
     """The model's silhouette in every view: filled projected cones.
 
-    state (D,) -> masks (V, H, W) bool, every view at the size of the first camera.
-    Parts behind a camera are left out.
+    state (D,) -> masks (V, H, W) bool, each view drawn at its camera's own size
+    ``rig.sizes[v]`` in the corner ``[v, :H_v, :W_v]`` of arrays of the largest
+    height H and width W (False beyond it), as :class:`markerless.observe.Observation`
+    holds the observed masks. Parts behind a camera are left out.
     """
     proj = project_parts(model, np.asarray(state, float)[None], rig, layout)
     polys = outline_polygons(proj)[:, 0]  # (V, K, P, 2)
-    W, H = rig.sizes[0]
+    sizes = np.asarray(rig.sizes, dtype=np.int64)  # (V, 2) width, height
+    W, H = sizes.max(axis=0)
     masks = np.zeros((len(rig), H, W), np.uint8)
-    for v in range(len(rig)):
+    for v, (w, h) in enumerate(sizes.tolist()):
+        own = np.zeros((h, w), np.uint8)
         for k in np.flatnonzero(proj.depth[v, 0] > 0):  # one convex polygon per part
             pts = np.round(polys[v, k] * 16).astype(np.int32)
-            cv2.fillConvexPoly(masks[v], pts, 1, lineType=cv2.LINE_8, shift=4)
+            cv2.fillConvexPoly(own, pts, 1, lineType=cv2.LINE_8, shift=4)
+        masks[v, :h, :w] = own
     return masks.astype(bool)

@@ -378,7 +378,7 @@ class RerunCollector:
                 if ok:
                     rec.log(f"{entity}/image", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg",
                                                                draw_order=0.0))
-            mask = _resize(obs.masks[v].astype(np.uint8) * 255, size) > 127
+            mask = _resize(obs.view_mask(v).astype(np.uint8) * 255, size) > 127
             rec.log(f"{entity}/mask", rr.SegmentationImage(mask.astype(np.uint8) * PERSON_CLASS, draw_order=1.0))
             polygons = _finite_rows(_apply(S, geometry.polygons[v, 0]), (1, 2))  # (K', P, 2)
             rec.log(f"{entity}/outline", rr.LineStrips2D(polygons, radii=max(0.6, 1.2 * s),

@@ -27,6 +27,10 @@ ten-minute recording never sits in memory::
     for f, masks in seq.iter_masks():                       # masks (V, H, W) bool
         ...
 
+Cameras of one rig may differ in image size (DESIGN.md §4): each is streamed at
+its own size, and a frame of such cameras is a list of V arrays ``(H_v, W_v, 3)``
+instead of one ``(V, H, W, 3)`` array (index it per view either way).
+
 Videos are decoded sequentially with :class:`cv2.VideoCapture`. A video that
 ends before its announced length (an interrupted copy, a damaged file) does not
 crash a run: iteration stops after the last frame every camera could deliver,
@@ -475,7 +479,8 @@ class Sequence:
         f : int
             Frame number.
         images : (V, H, W, 3) uint8
-            BGR images of the V cameras.
+            BGR images of the V cameras; a list of V ``(H_v, W_v, 3)`` arrays when
+            the cameras differ in image size.
         """
         yield from self._iterate(cameras, start, stop, masks=False)
 
@@ -492,7 +497,8 @@ class Sequence:
         f : int
             Frame number.
         masks : (V, H, W) bool
-            True on the person.
+            True on the person; a list of V ``(H_v, W_v)`` arrays when the
+            cameras differ in image size.
         """
         yield from self._iterate(cameras, start, stop, masks=True)
 
@@ -518,15 +524,7 @@ class Sequence:
         names = self.camera_names if cameras is None else tuple(cameras)
         if not names:
             raise InputError("no cameras selected", path=self.root, field="cameras")
-        selected = [self._camera(name) for name in names]
-        sizes = {files.size for files in selected}
-        if len(sizes) > 1:
-            listing = ", ".join(f"{c.name} {c.size[0]}x{c.size[1]}" for c in selected)
-            raise InputError(
-                f"cameras differ in image size ({listing}); stream them separately",
-                path=self.root, field="cameras",
-            )
-        return selected
+        return [self._camera(name) for name in names]
 
     def _iterate(
         self,
@@ -545,6 +543,7 @@ class Sequence:
                     raise InputError(
                         f"no masks/{files.name}/ folder", path=self.root, camera=files.name
                     )
+        one_size = len({c.size for c in selected}) == 1
         streams = [
             _stream_files(c.masks, start, stop, gray=True)
             if masks
@@ -565,8 +564,9 @@ class Sequence:
                 for c, image in zip(selected, views):
                     path = c.masks[f] if masks else (c.video or c.images[f])
                     _check_size(image, c.size, path=path, camera=c.name, frame=f)
-                stacked = np.stack(views)
-                yield f, (stacked > 127) if masks else stacked
+                if masks:
+                    views = [view > 127 for view in views]
+                yield f, np.stack(views) if one_size else views
         finally:
             for stream in streams:
                 stream.close()

@@ -32,7 +32,7 @@ from markerless.observe.foreground import (
     keep_largest_components,
     mask_iou,
 )
-from markerless.observe.maps import Observation, edge_map, edge_normaliser, observe_frame, region_map
+from markerless.observe.maps import Observation, common_frame, edge_map, edge_normaliser, observe_frame, region_map
 from markerless.observe.stream import ObserveParams, iter_observations, mask_source, prefetch
 
 __all__ = [
@@ -45,6 +45,7 @@ __all__ = [
     "ObserveParams",
     "PlateForeground",
     "clean_mask",
+    "common_frame",
     "edge_map",
     "edge_normaliser",
     "estimate_gain",

@@ -13,6 +13,14 @@ map of the paper's section 2.1.2, :func:`region_map` the region map, and
     obs.masks, obs.edges, obs.regions             # (V, H, W) each
     edges, regions = obs.padded_maps()            # (V, H + 2, W + 2), as the kernels read them
 
+Cameras of one rig may differ in image size. :func:`observe_frame` then takes
+a list of V masks ``(H_v, W_v)``, computes each view's maps at its own size and
+places them in the top-left corner of common ``(V, H, W)`` arrays, H and W the
+largest height and width (:attr:`Observation.sizes` holds each view's own).
+Outside a view's own image its maps are 0 and its mask False, which is what a
+sample outside the image reads anyway (the zero border of :meth:`~Observation.padded_maps`),
+so every view scores exactly as it would alone at its own size.
+
 References
 ----------
 Y. Dong, G. N. DeSouza. "A new hierarchical particle filtering for markerless
@@ -21,6 +29,7 @@ human motion capture." IEEE CIVI 2009, section 2.1.2 (gradient map).
 
 from __future__ import annotations
 
+from collections.abc import Sequence as SequenceOf
 from dataclasses import dataclass, field
 
 import cv2
@@ -28,7 +37,7 @@ import numpy as np
 
 from markerless.schema import ODD, ODD_OR_OFF, check_value
 
-__all__ = ["Observation", "edge_map", "edge_normaliser", "observe_frame", "region_map"]
+__all__ = ["Observation", "common_frame", "edge_map", "edge_normaliser", "observe_frame", "region_map"]
 
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
@@ -179,6 +188,10 @@ def region_map(mask: np.ndarray, blur_ksize: int = 0) -> np.ndarray:
 class Observation:
     """What the likelihood sees of one frame, for V views of H×W pixels.
 
+    Views of different image sizes share arrays of the largest height H and
+    width W; view v's own image is the corner ``[:, :H_v, :W_v]`` (``sizes[v] =
+    (W_v, H_v)``), and beyond it its mask is False and its maps are 0.
+
     Attributes
     ----------
     masks : (V, H, W) bool
@@ -187,6 +200,9 @@ class Observation:
         Gradient maps (:func:`edge_map`), in [0, 1].
     regions : (V, H, W) float32
         Region maps (:func:`region_map`).
+    sizes : (V, 2) int, optional
+        Each view's own ``(width, height)``; None (the default) when every view
+        is H×W.
     padded : tuple of two (V, H + 2, W + 2) float32, optional
         ``edges`` and ``regions`` inside a one-pixel border of zeros, as the
         likelihood kernels read them (a sample outside the image reads 0,
@@ -200,6 +216,13 @@ class Observation:
     edges: np.ndarray
     regions: np.ndarray
     padded: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    sizes: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        V, H, W = self.masks.shape
+        if self.sizes is None:
+            self.sizes = np.tile(np.array([W, H], dtype=np.int64), (V, 1))
+        self.sizes = np.asarray(self.sizes, dtype=np.int64).reshape(V, 2)
 
     @property
     def n_views(self) -> int:
@@ -208,8 +231,14 @@ class Observation:
 
     @property
     def image_size(self) -> tuple[int, int]:
-        """``(width, height)``."""
+        """``(width, height)`` of the arrays: every view's size, or the largest width and height
+        when the views differ (each view's own is in :attr:`sizes`)."""
         return int(self.masks.shape[2]), int(self.masks.shape[1])
+
+    def view_mask(self, v: int) -> np.ndarray:
+        """View v's foreground at its own size, ``(H_v, W_v)`` bool (a view of :attr:`masks`)."""
+        W, H = self.sizes[v]
+        return self.masks[v, :H, :W]
 
     def padded_maps(self) -> tuple[np.ndarray, np.ndarray]:
         """``(edges, regions)``, each (V, H + 2, W + 2) float32 with a zero border."""
@@ -225,8 +254,35 @@ def _zero_border(maps: np.ndarray) -> np.ndarray:
     return out
 
 
+def common_frame(views: SequenceOf[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """V per-view arrays of their own sizes in one array of the largest: ``(stacked, sizes)``.
+
+    Parameters
+    ----------
+    views : V arrays (H_v, W_v, ...)
+        E.g. one frame's masks of cameras of different image sizes.
+
+    Returns
+    -------
+    stacked : (V, H, W, ...)
+        View v in the corner ``[v, :H_v, :W_v]``, zeros (False) beyond it; H, W
+        the largest height and width.
+    sizes : (V, 2) int
+        ``(W_v, H_v)`` per view.
+    """
+    views = [np.asarray(view) for view in views]
+    if not views:
+        raise ValueError("no views")
+    sizes = np.array([(view.shape[1], view.shape[0]) for view in views], dtype=np.int64)
+    W, H = sizes.max(axis=0)
+    out = np.zeros((len(views), H, W, *views[0].shape[2:]), dtype=views[0].dtype)
+    for v, view in enumerate(views):  # V ~ 4 copies
+        out[v, : view.shape[0], : view.shape[1]] = view
+    return out, sizes
+
+
 def observe_frame(
-    masks: np.ndarray, edge_ksize: int = 13, edge_sigma: float = 0.0, region_blur: int = 0
+    masks: np.ndarray | SequenceOf[np.ndarray], edge_ksize: int = 13, edge_sigma: float = 0.0, region_blur: int = 0
 ) -> Observation:
     """Edge and region maps of one frame's masks.
 
@@ -234,8 +290,10 @@ def observe_frame(
 
     Parameters
     ----------
-    masks : (V, H, W) bool
-        Foreground per view.
+    masks : (V, H, W) bool, or V arrays (H_v, W_v) bool
+        Foreground per view; a list when the views differ in size. Each view's
+        maps are computed at its own size (the image border is no outline) and
+        placed in common arrays (:func:`common_frame`).
     edge_ksize, edge_sigma:
         Gaussian of :func:`edge_map` (default 13, as :class:`ObserveParams`).
     region_blur:
@@ -245,14 +303,28 @@ def observe_frame(
     -------
     Observation
     """
-    masks = np.ascontiguousarray(masks, dtype=bool)
-    if masks.ndim != 3:
-        raise ValueError(f"masks must be (V, H, W), got {masks.shape}")
     check_value("int", ODD, edge_ksize, "edge_ksize")
     check_value("int", ODD_OR_OFF, region_blur, "region_blur")
+    if isinstance(masks, np.ndarray):
+        if masks.ndim != 3:
+            raise ValueError(f"masks must be (V, H, W), got {masks.shape}")
+        masks, sizes = np.ascontiguousarray(masks, dtype=bool), None
+    else:
+        views = [np.asarray(m, dtype=bool) for m in masks]
+        if any(m.ndim != 2 for m in views):
+            raise ValueError(f"each view's mask must be (H_v, W_v), got {[m.shape for m in views]}")
+        masks, sizes = common_frame(views)
+        if (sizes == sizes[0]).all():
+            sizes = None
     V, H, W = masks.shape
     padded = (np.zeros((V, H + 2, W + 2), np.float32), np.zeros((V, H + 2, W + 2), np.float32))
     edges, regions = (p[:, 1:-1, 1:-1] for p in padded)
-    _fill_edge_maps(masks, edges, edge_ksize, edge_sigma, normalise=True)
-    regions[...] = region_map(masks, region_blur)
-    return Observation(masks=masks, edges=edges, regions=regions, padded=padded)
+    if sizes is None:
+        _fill_edge_maps(masks, edges, edge_ksize, edge_sigma, normalise=True)
+        regions[...] = region_map(masks, region_blur)
+    else:
+        for v, (w, h) in enumerate(sizes.tolist()):  # each view at its own size
+            own = np.ascontiguousarray(masks[v, :h, :w])
+            _fill_edge_maps(own[None], edges[v : v + 1, :h, :w], edge_ksize, edge_sigma, normalise=True)
+            regions[v, :h, :w] = region_map(own, region_blur)
+    return Observation(masks=masks, edges=edges, regions=regions, padded=padded, sizes=sizes)

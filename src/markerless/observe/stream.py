@@ -128,7 +128,7 @@ def iter_observations(
                     return
                 for name, image in zip(from_images, item[1]):
                     views[name] = subtractors[name].apply(image)
-            masks = np.stack([views[n] for n in names])
+            masks = [views[n] for n in names]  # each camera at its own size
             yield f, observe_frame(masks, params.edge_ksize, params.edge_sigma, params.region_blur)
     finally:
         for stream in (mask_stream, image_stream):
