@@ -92,6 +92,9 @@ def _bilinear(padded, view, u, v):
 
     padded (V, H + 2, W + 2): the map of each view inside a border of zeros
     (``observe.Observation.padded_maps``), so that every clamped lookup is in bounds.
+    Views of different image sizes share the largest H and W; beyond a view's own
+    image its map holds zeros, so a sample there reads 0, as outside its own border,
+    and H and W need not be the view's own.
     """
     H, W = padded.shape[1] - 2, padded.shape[2] - 2
     u = min(max(u + 1.0, 0.0), W + 1.0)
