@@ -245,6 +245,8 @@ def synth(
     frames: int | None = option(None, "--frames", kind="int | None", rule=COUNT, help="Render only the first N frames."),
     seed: int = option(0, "--seed", kind="int", rule=NON_NEGATIVE, help="Random seed (shape, clothes, scene, noise)."),
     masks: str = option("noisy", "--masks", kind="str", rule=choices(MASK_MODES), help="Foreground masks to write."),
+    plates: bool = typer.Option(True, "--plates/--no-plates",
+                                help="Write empty-scene plates (--no-plates: a recording without an empty shot)."),
     fps: float = option(60.0, "--fps", kind="float", rule=POSITIVE,
                         help="Frame rate of the sequence (BVH motion is resampled)."),
     centre: bool = typer.Option(True, "--center/--no-center",
@@ -260,7 +262,7 @@ def synth(
         joints, fps, name = _load_motion(motion, fps, frames, centre)
         _warn_if_out_of_view(joints)
         rig = default_rig(cameras)
-        settings = SynthSettings(masks=masks, seed=seed)
+        settings = SynthSettings(masks=masks, seed=seed, plates=plates)
         with frame_progress() as progress:
             task = progress.add_task(f"synth {name}", total=len(joints))
             synthesize(joints, fps, out, rig, settings, name=name, rng=np.random.default_rng(seed),

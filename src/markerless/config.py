@@ -148,6 +148,18 @@ class TrackConfig:
     n_region: int = setting(LikelihoodSettings.n_region, "Region samples per part.", COUNT)
     edge_ksize: int = setting(ObserveParams.edge_ksize, "The gradient map's Gaussian, odd (paper: 5; 13 tolerates "
                               "the model's shape error, docs/tuning.md).", ODD, before=5)
+    background: str = setting(
+        "median", "Cameras with neither masks nor a plate: median (a plate learnt from the video, its temporal "
+        "median; MOG2 where that is unreliable) or mog (OpenCV's MOG2 from the first frame).",
+        choices(("median", "mog")), cli="--background", before="mog")
+    background_refine: bool = setting(
+        True, "With learnt plates: track once with a quarter of the particles to find the person, and learn the "
+        "plates again without the pixels the model covers.", cli="--background-refine/--no-background-refine",
+        before=False)
+    near_model: float = setting(
+        0.1, "Keep only the foreground components that touch the previous frame's estimate, projected and dilated "
+        "by this fraction of its height, in each view (0: keep every component).", FRACTION, cli="--near-model",
+        before=0.0)
     device: str = setting("cpu", "Where the likelihood runs; cuda needs an NVIDIA GPU and markerless[cuda] (without "
                           "a GPU it warns and runs on the CPU).", choices(DEVICES), cli="--device")
     checkpoint_every: int = setting(25, "Frames between checkpoints.", COUNT, cli="--checkpoint-every")

@@ -2,7 +2,8 @@
 
 Reads ``OUT/track.npz`` and ``OUT/run.toml``, the sequence's ``groundtruth.csv``
 (when present) and its foreground (masks, or background subtraction as the
-tracker saw it), renders the estimate's silhouette in every view and writes
+tracker saw it: against the plates the run learnt, ``OUT/learnt_plates/``, and only
+near the previous frame's estimate, :mod:`markerless.scene`), renders the estimate's silhouette in every view and writes
 ``OUT/metrics.json`` (DESIGN.md §5): the 3D error (``mpjpe_mm``,
 ``per_joint_mm``, ``per_frame_mm``), the 2D error per view (``mpjpe_2d_px``),
 silhouette ``precision`` and ``recall`` (also ``*_per_view``), and
@@ -32,6 +33,7 @@ from markerless.likelihood import make_likelihood
 from markerless.metrics import SequenceMetrics, silhouette_overlap, summarise
 from markerless.observe import iter_observations
 from markerless.outline import render_silhouettes
+from markerless.scene import near_model, read_plates
 from markerless.config import TrackConfig
 
 
@@ -72,12 +74,16 @@ def evaluate_run(out: str | Path, seq: str | Path) -> SequenceMetrics:
     coarse_p, coarse_r = (np.zeros((V, F)), np.zeros((V, F))) if coarse is not None else (None, None)
     estimate_ll = np.full(F, np.nan)
     row = {int(f): i for i, f in enumerate(frames)}
+    first = track.get("initial_state", track["states"][0] if F else None)  # (D,) before the first frame
     if F:
-        for f, obs in iter_observations(sequence, config.observe_params, views, int(frames.min()), int(frames.max()) + 1):
+        stream = iter_observations(sequence, config.observe_params, views, int(frames.min()), int(frames.max()) + 1,
+                                   read_plates(out))  # the foreground as the tracker saw it
+        for f, obs in stream:
             if f not in row:
                 continue
             i = row[f]
             state = track["states"][i]
+            obs = near_model(obs, model, track["states"][i - 1] if i else first, rig, config)
             precision[:, i], recall[:, i] = silhouette_overlap(render_silhouettes(model, state, rig), obs.masks)
             if coarse is not None:
                 coarse_p[:, i], coarse_r[:, i] = silhouette_overlap(render_silhouettes(model, coarse[i], rig), obs.masks)

@@ -191,3 +191,26 @@ def render_silhouettes(model: BodyModel, state: np.ndarray, rig: Rig, layout: Sa
             cv2.fillConvexPoly(own, pts, 1, lineType=cv2.LINE_8, shift=4)
         masks[v, :h, :w] = own
     return masks.astype(bool)
+
+
+def model_regions(model: BodyModel, state: np.ndarray, rig: Rig, margin: float,
+                  layout: SampleLayout = OUTLINE_LAYOUT) -> np.ndarray:
+    """Where the person can be, near the model in pose ``state``: its silhouettes, dilated.
+
+    state (D,) -> (V, H, W) bool as :func:`render_silhouettes`, each view's silhouette
+    grown by ``margin`` times its own height in pixels (at least 1 pixel; a view
+    without silhouette stays empty). The observation stage keeps only the foreground
+    near it (:func:`markerless.observe.keep_near`), so that another person or a
+    moving object elsewhere in a view does not pull the track.
+    """
+    masks = render_silhouettes(model, state, rig, layout)
+    _, H, W = masks.shape
+    for v, mask in enumerate(masks):  # V views, one dilation each, on the silhouette's box grown by r
+        x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
+        if h == 0:
+            continue
+        r = max(1, int(np.ceil(margin * h)))
+        box = slice(max(y - r, 0), min(y + h + r, H)), slice(max(x - r, 0), min(x + w + r, W))
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        mask[box] = cv2.dilate(np.ascontiguousarray(mask[box]).view(np.uint8), disc) > 0
+    return masks

@@ -39,6 +39,7 @@ from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
 from markerless.likelihood import FrameScore, make_likelihood
 from markerless.observe import iter_observations, prefetch
+from markerless.scene import learn_plates, near_model, read_plates
 
 
 @dataclass
@@ -232,12 +233,15 @@ def track_sequence(
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     flt = make_filter(config, model, delta, n_views=len(views))
     recorder = _Recorder(model)
-    extra = dict(init_residuals_mm=residuals, delta=delta, views=np.array(views), fps=np.array(float(sequence.fps)),
+    extra = dict(init_residuals_mm=residuals, initial_state=state0, delta=delta, views=np.array(views),
+                 fps=np.array(float(sequence.fps)),
                  likelihood_backend=np.array(likelihood.backend),
                  **subject_arrays(model, config.body))
 
     out.mkdir(parents=True, exist_ok=True)
-    if resume and (out / CHECKPOINT / "state.npz").is_file():
+    resuming = resume and (out / CHECKPOINT / "state.npz").is_file()
+    plates = read_plates(out) if resuming else learn_plates(sequence, list(views), config, model, state0, delta, out)
+    if resuming:
         rng = _resume(out, config, recorder, flt)
     else:
         rng = np.random.default_rng(config.seed)
@@ -249,13 +253,16 @@ def track_sequence(
         started(config.start + done, stop)
     with JointsCsvWriter(out / "joints3d.csv", keep_rows=done if done else None) as jcsv, \
             CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names], keep_rows=done if done else None) as acsv:
-        observations = iter_observations(sequence, config.observe_params, views, config.start + done, stop)
+        observations = iter_observations(sequence, config.observe_params, views, config.start + done, stop, plates)
+        previous = np.asarray(recorder.lists["states"][-1]) if done else state0
         for f, obs in prefetch(observations):  # the next frame is read while this one is tracked
+            obs = near_model(obs, model, previous, rig, config)  # drop foreground far from the body
             empty = int((~obs.masks.any(axis=(1, 2))).sum())  # views where the person is not seen
             t0 = time.perf_counter()
             step = flt.step(FrameScore(likelihood, obs))
             dt = time.perf_counter() - t0
             recorder.append(f, step, dt, empty)
+            previous = step.estimate
             jcsv.write(f, joint_positions(model, step.estimate[None])[0])
             acsv.write_row(angles_row(model, f, step.estimate))
             if len(recorder) % config.checkpoint_every == 0:

@@ -1,10 +1,12 @@
 """The observation stage: foreground masks, edge (gradient) maps and region maps.
 
-Three modules, one step each:
+Four modules, one step each:
 
 - :mod:`markerless.observe.foreground` — where the person is: background
   subtraction against a plate (:func:`foreground_mask`, :class:`PlateForeground`)
   or an adaptive model (:class:`MogForeground`), and the cleanup of masks;
+- :mod:`markerless.observe.background` — a plate learnt from the video itself
+  where a camera has none: the temporal median of sampled frames (:func:`learn_plate`);
 - :mod:`markerless.observe.maps` — what the likelihood reads: the gradient and
   region maps of a frame's masks (:func:`observe_frame` -> :class:`Observation`);
 - :mod:`markerless.observe.stream` — the two over a sequence
@@ -30,13 +32,17 @@ from markerless.observe.foreground import (
     fill_holes,
     foreground_mask,
     keep_largest_components,
+    keep_touching,
     mask_iou,
 )
 from markerless.observe.maps import Observation, common_frame, edge_map, edge_normaliser, observe_frame, region_map
-from markerless.observe.stream import ObserveParams, iter_observations, mask_source, prefetch
+from markerless.observe.background import BackgroundParams, LearntPlate, learn_plate, sample_frames, temporal_median
+from markerless.observe.stream import ObserveParams, iter_observations, keep_near, mask_source, prefetch
 
 __all__ = [
+    "BackgroundParams",
     "GAIN_STRIDE",
+    "LearntPlate",
     "ForegroundParams",
     "MaskCleanup",
     "MogForeground",
@@ -53,9 +59,14 @@ __all__ = [
     "foreground_mask",
     "iter_observations",
     "keep_largest_components",
+    "keep_near",
+    "keep_touching",
+    "learn_plate",
     "mask_iou",
     "mask_source",
     "observe_frame",
     "prefetch",
     "region_map",
+    "sample_frames",
+    "temporal_median",
 ]

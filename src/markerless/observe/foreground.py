@@ -67,6 +67,7 @@ __all__ = [
     "fill_holes",
     "foreground_mask",
     "keep_largest_components",
+    "keep_touching",
     "mask_iou",
 ]
 
@@ -145,6 +146,35 @@ def keep_largest_components(
     keep = np.zeros(n, dtype=bool)
     keep[order + 1] = True
     return keep[labels]
+
+
+def keep_touching(mask: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """Keep the 8-connected components of a mask that touch a region, whole.
+
+    Parameters
+    ----------
+    mask : (H, W) bool
+    region : (H, W) bool
+        Where the wanted object may be (e.g. near the tracked body's projection).
+
+    Returns
+    -------
+    (H, W) bool
+        The components with a pixel in ``region``; ``mask`` itself when none
+        touches it (with nothing near the region, there is nothing to go by).
+    """
+    box = _foreground_box(mask.view(np.uint8))
+    if box is None:
+        return mask
+    n, labels = cv2.connectedComponents(mask[box].view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    keep = np.zeros(n, dtype=bool)
+    keep[labels[region[box]]] = True
+    keep[0] = False  # the background
+    if not keep.any() or keep[1:].all():
+        return mask
+    out = np.zeros_like(mask)
+    out[box] = keep[labels]
+    return out
 
 
 def fill_holes(mask: np.ndarray, max_hole_ratio: float | None = None) -> np.ndarray:

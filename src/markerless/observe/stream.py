@@ -14,20 +14,20 @@ the stream a few frames ahead, in a thread, while the filter works::
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence as SequenceOf
+from collections.abc import Iterator, Mapping, Sequence as SequenceOf
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from markerless.observe.foreground import ForegroundParams, MogForeground, MogParams, PlateForeground
+from markerless.observe.foreground import ForegroundParams, MogForeground, MogParams, PlateForeground, keep_touching
 from markerless.observe.maps import Observation, observe_frame
 from markerless.schema import ODD, ODD_OR_OFF, check_fields, setting
 
 if TYPE_CHECKING:
     from markerless.io.sequence import Sequence
 
-__all__ = ["ObserveParams", "iter_observations", "mask_source", "prefetch"]
+__all__ = ["ObserveParams", "iter_observations", "keep_near", "mask_source", "prefetch"]
 
 
 @dataclass(frozen=True)
@@ -63,12 +63,28 @@ class ObserveParams:
 
 
 def mask_source(sequence: Sequence, camera: str) -> Literal["masks", "background", "mog"]:
-    """Where :func:`iter_observations` takes a camera's foreground from."""
+    """Where :func:`iter_observations` takes a camera's foreground from (without learnt plates)."""
     if sequence.has_masks(camera):
         return "masks"
     if sequence.has_background(camera):
         return "background"
     return "mog"
+
+
+def keep_near(obs: Observation, regions: np.ndarray, params: ObserveParams = ObserveParams()) -> Observation:
+    """The observation with only the foreground components that touch ``regions``, in each view.
+
+    regions (V, H, W) bool: where the person can be, e.g. the tracked body's dilated
+    projection (:func:`markerless.outline.model_regions`). Each view keeps the
+    components of its mask that touch its region
+    (:func:`~markerless.observe.foreground.keep_touching`), and its maps are made again
+    from what is kept; the observation itself is returned when nothing is dropped.
+    """
+    own = [obs.view_mask(v) for v in range(obs.n_views)]
+    kept = [keep_touching(m, regions[v, : m.shape[0], : m.shape[1]]) for v, m in enumerate(own)]
+    if all(k is m for k, m in zip(kept, own)):  # keep_touching hands back what it leaves alone
+        return obs
+    return observe_frame(kept, params.edge_ksize, params.edge_sigma, params.region_blur)
 
 
 def iter_observations(
@@ -77,14 +93,17 @@ def iter_observations(
     cameras: SequenceOf[str] | None = None,
     start: int = 0,
     stop: int | None = None,
+    plates: Mapping[str, np.ndarray] | None = None,
 ) -> Iterator[tuple[int, Observation]]:
     """Stream the observations of a sequence, one frame at a time.
 
     Per camera the foreground comes from ``masks/<cam>/`` when present, else
-    from background subtraction against ``background/<cam>.png``, else from
-    MOG2 learnt from frame ``start`` on (see :func:`mask_source`). Videos are
-    decoded only for cameras that need them. Iteration ends early, with a
-    warning, if a video is truncated (see :meth:`Sequence.iter_frames`).
+    from background subtraction against ``background/<cam>.png``, else against
+    the plate ``plates[cam]`` learnt from the video when one is given
+    (:mod:`markerless.observe.background`), else from MOG2 learnt from frame
+    ``start`` on (see :func:`mask_source`). Videos are decoded only for cameras
+    that need them. Iteration ends early, with a warning, if a video is
+    truncated (see :meth:`Sequence.iter_frames`).
 
     Parameters
     ----------
@@ -96,6 +115,9 @@ def iter_observations(
         V camera names (default: all, in calibration order).
     start, stop:
         Frame range (default: all frames).
+    plates:
+        Camera name -> ``(H, W, 3)`` uint8 BGR plate, for cameras with neither
+        masks nor a plate of their own (others' entries are not used).
 
     Yields
     ------
@@ -108,7 +130,9 @@ def iter_observations(
     sources = {name: mask_source(sequence, name) for name in names}
     from_masks = [n for n in names if sources[n] == "masks"]
     from_images = [n for n in names if sources[n] != "masks"]
+    plates = {} if plates is None else plates
     subtractors = {n: PlateForeground(sequence.read_background(n), params.foreground) if sources[n] == "background"
+                   else PlateForeground(plates[n], params.foreground) if n in plates
                    else MogForeground(params.mog) for n in from_images}
     stop = sequence.n_frames if stop is None else stop
 

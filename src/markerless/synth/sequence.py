@@ -28,7 +28,7 @@ What happens, frame by frame (nothing but the F×D states is held for all frames
    them per frame and view (a random erosion or dilation, a few holes, a few
    spurious blobs: what background subtraction delivers), ``"none"`` writes no
    masks, so the tracker must subtract the background itself.
-5. **Files.** images, background plates and masks through
+5. **Files.** images, background plates (unless ``plates`` is off) and masks through
    :class:`~markerless.io.sequence.SequenceWriter`; ``init_joints.csv`` (frame 0)
    and ``groundtruth.csv`` are the *motion's own* joints, never the fitted
    model's; ``groundtruth_states.npz`` holds the fitted states, the fitting
@@ -116,6 +116,10 @@ class SynthSettings:
     image_format:
         ``"jpg"`` (default: JPEG quality 95, like a camera's compressed stream,
         about 10× smaller than PNG for noisy images) or ``"png"`` (lossless).
+    plates:
+        Write the empty-scene plates to ``background/`` (default True). False
+        writes none, as a recording without an empty shot (the person is in view
+        from the first frame); the images are the same as with plates.
     """
 
     image_noise: float = 3.0
@@ -126,6 +130,7 @@ class SynthSettings:
     shape_variation: float = 0.15
     seed: int = 0
     image_format: str = "jpg"
+    plates: bool = True
 
     def __post_init__(self) -> None:
         if self.image_format not in ("jpg", "png"):
@@ -392,7 +397,9 @@ def synthesize(
         states = np.empty((n_frames, subject.model.D))
         residuals = np.empty((n_frames, len(JOINT_NAMES)))
         x = subject.state
-        writer.write_background(finish_images(plates, 1.0, settings.image_noise, rng))
+        shot = finish_images(plates, 1.0, settings.image_noise, rng)  # drawn either way: the same images follow
+        if settings.plates:
+            writer.write_background(shot)
         writer.write_init_joints(joints[0], frame=0)
         for f in range(n_frames):
             x = fit_pose(subject.model, joints[f], x)
