@@ -13,6 +13,10 @@ takes one of the fixtures below, which skip it with one message,
 
     def test_every_clip(cmu_clips):
         for clip in cmu_clips: ...
+
+The real 4-camera recording of ``shared/data/real/pose2sim-static`` (or the folder
+``MARKERLESS_REAL_DIR`` names) is found the same way; :func:`real_static` skips a test
+with :data:`REAL_MISSING` where it is absent.
 """
 
 from __future__ import annotations
@@ -65,3 +69,21 @@ def cmu_clips(cmu_dir: Path) -> list[Path]:
     if not clips:
         pytest.skip(MOCAP_MISSING.format(what=f"no .bvh file in {cmu_dir}"))
     return clips
+
+
+REAL_MISSING = ("no real recording ({what}): set MARKERLESS_REAL_DIR or put pose2sim-static in ../shared/data/real "
+                "(shared/data/README.md)")
+"""The one skip message of the tests that need the real recording."""
+
+_REAL_LAYOUT = Path("shared", "data", "real", "pose2sim-static")
+
+
+@pytest.fixture
+def real_static() -> Path:
+    """The real recording's sequence folder (a man standing still, 4 cameras, 11 frames); skips without it."""
+    named = os.environ.get("MARKERLESS_REAL_DIR")
+    candidates = [Path(named)] if named else [above / _REAL_LAYOUT for above in Path(__file__).resolve().parents[1].parents]
+    for folder in candidates:
+        if (folder / "calibration.toml").is_file():
+            return folder
+    pytest.skip(REAL_MISSING.format(what=named or f"no {_REAL_LAYOUT} beside the checkout"))

@@ -25,7 +25,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "stages": ("markerless.observe", "markerless.foreground_kernels", "markerless.outline", "markerless.kernels",
                "markerless.cuda_kernels", "markerless.likelihood", "markerless.filters", "markerless.mocap",
                "markerless.synth", "markerless.metrics", "markerless.export", "markerless.viz", "markerless.report",
-               "markerless.rerun_log", "markerless.triangulate"),
+               "markerless.rerun_log", "markerless.triangulate", "markerless.confidence"),
     "runner": ("markerless.config", "markerless.scene", "markerless.track", "markerless.evaluate", "markerless.smooth",
                "markerless.batch"),
     "interface": ("markerless.cli",),

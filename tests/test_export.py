@@ -308,6 +308,29 @@ def test_c3d_round_trip(tmp_path, joints):
     assert np.abs(data.points[ok] - gappy[ok]).max() < 0.01             # float32 storage
 
 
+def test_c3d_residuals_round_trip(tmp_path, joints):
+    """Residuals (the tracker's joint spread) in steps of |POINT:SCALE|: 1 mm up to 255 mm, coarser beyond."""
+    pytest.importorskip("c3d")
+    rng = np.random.default_rng(0)
+    small = rng.uniform(0.2, 200.0, joints.shape[:2])
+    small[0, 0], small[0, 1] = 0.0, np.nan  # no residual
+    gappy = joints.copy()
+    gappy[2, 3] = np.nan  # an invalid point: residual -1 in the file, NaN back
+    path = tmp_path / "r.c3d"
+    write_c3d(path, gappy, FPS, residuals=small)
+    data = read_c3d(path)
+    want = np.where(small > 0, np.maximum(np.rint(small), 1.0), 0.0)
+    want[0, 1], want[2, 3] = 0.0, np.nan
+    np.testing.assert_array_equal(data.residuals, want)
+    large = small * 4  # up to 800 mm: steps of 800 / 255 mm
+    write_c3d(path, joints, FPS, residuals=np.nan_to_num(large))
+    got = read_c3d(path).residuals
+    assert np.abs(got - np.nan_to_num(large)).max() <= 0.5 * np.nanmax(large) / 255 + 1e-3
+    assert (read_c3d(tmp_path / "r.c3d").residuals >= 0).all()
+    with pytest.raises(InputError, match="residuals"):
+        write_c3d(path, joints, FPS, residuals=-np.ones(joints.shape[:2]))
+
+
 def test_c3d_reader_rejects_other_files(tmp_path):
     pytest.importorskip("c3d")
     for name, content in (("short.c3d", b"hello"), ("text.c3d", b"PathFileType 4" * 100)):
@@ -402,6 +425,19 @@ def test_export_run_writes_all_three(tmp_path, subject, states, joints):
         data = read_c3d(files["c3d"])                                    # mm, z up
         assert data.first_frame == 3 and data.rate == 50.0
         assert np.abs(data.points - joints).max() < 0.01
+        assert not data.residuals.any()  # a run made before the joint spread: no residuals
+
+
+def test_export_run_writes_the_joint_spread_as_c3d_residuals(tmp_path, subject, states):
+    pytest.importorskip("c3d")
+    out = _make_run(tmp_path, subject, states, np.arange(F), None)
+    spread = np.linspace(1.0, 90.0, F * 15).reshape(F, 15)
+    with np.load(out / "track.npz") as npz:
+        arrays = dict(npz)
+    np.savez(out / "track.npz", **arrays, joint_spread_mm=spread)
+    np.testing.assert_array_equal(load_run(out).joint_spread, spread)
+    export_run(out, c3d=tmp_path / "s.c3d", fps=60.0)
+    np.testing.assert_array_equal(read_c3d(tmp_path / "s.c3d").residuals, np.rint(spread))
 
 
 def test_export_run_frame_rate_sources(tmp_path, subject, states):

@@ -541,6 +541,6 @@ def export_run(
             write_trc(target, run.joints3d, rate, units=trc_units, y_up=trc_y_up,
                       frames=run.frames)
         else:
-            write_c3d(target, run.joints3d, rate, first_frame=int(run.frames[0]))
+            write_c3d(target, run.joints3d, rate, first_frame=int(run.frames[0]), residuals=run.joint_spread)
         written[kind] = target
     return ExportResult(written=written, fps=rate, fps_source=source, n_frames=len(run.frames))

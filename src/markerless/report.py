@@ -21,7 +21,11 @@ and media, so the page cannot reach out even by mistake. It shows, top to bottom
 4. **Per frame** — line plots of the 3D error, the log-likelihood and the
    filter's time per frame (plain canvas drawing, no plotting library);
    clicking a plot moves the 3D view to that frame.
-5. **Per joint** and **settings** — the per-joint error, the 2D error per
+5. **Confidence** — without ground truth: the per-joint spread of the states the
+   filter scored (``track.npz``'s ``joint_spread_mm``, :mod:`markerless.confidence`)
+   per frame, its mean and largest over the joints as line plots, and tables of the
+   least trusted joints and frames.
+6. **Per joint** and **settings** — the per-joint error, the 2D error per
    camera, and every setting of ``run.toml``.
 
 Untrusted text. Sequence and camera names, paths and settings come from the
@@ -51,7 +55,7 @@ from markerless.joints import JOINT_NAMES
 from markerless.io.run import TrackedRun, ground_truth, load_run, run_sequence
 from markerless.viz import BONES, PALETTE, write_mosaic
 
-__all__ = ["report_data", "render_report", "script_json", "write_report"]
+__all__ = ["confidence_tables", "report_data", "render_report", "script_json", "write_report"]
 
 
 # --------------------------------------------------------------------------- safe embedding
@@ -106,7 +110,10 @@ def report_data(
 
     Returns a dict with ``frames (F,)``, per-frame ``error_mm``,
     ``log_likelihood``, ``seconds``, ``evaluations`` (None where unknown), the
-    ``per_joint_mm`` (joint -> mean error, or None), the
+    ``per_joint_mm`` (joint -> mean error, or None), the per-frame
+    ``spread_mean_mm`` and ``spread_max_mm`` over the joints and the
+    ``spread_per_joint_mm`` (joint -> mean spread; all None for a run without
+    ``joint_spread_mm``), the
     3D viewer's ``joints3d`` and ``truth3d`` (F3, J, 3) mm on every
     ⌈F / max_frames_3d⌉-th frame (``frames3d``), ``bones``, ``joint_names``,
     ``fps``, ``colours`` and ``overlay``: None without the sequence, else
@@ -131,7 +138,12 @@ def report_data(
         per_joint = None
     step = max(1, math.ceil(F / max_frames_3d))
     overlay = None if seq is None else _overlay_video(run, seq, video_width, truth)
+    spread = run.joint_spread  # (F, J) mm, or None
     return {
+        "spread_mean_mm": None if spread is None else _finite_list(_nan_reduce(np.nanmean, spread), 2),
+        "spread_max_mm": None if spread is None else _finite_list(_nan_reduce(np.nanmax, spread), 2),
+        "spread_per_joint_mm": None if spread is None else dict(
+            zip(JOINT_NAMES, _finite_list(_nan_reduce(np.nanmean, spread.T), 2))),
         "frames": run.frames.tolist(),
         "error_mm": None if error is None else _finite_list(error, 2),
         "per_joint_mm": per_joint,
@@ -147,6 +159,49 @@ def report_data(
         "colours": {k: PALETTE.hex(k) for k in ("outline", "estimate", "truth")},
         "overlay": overlay,
     }
+
+
+def _nan_reduce(reduce, a: np.ndarray) -> np.ndarray:
+    """``reduce(a, axis=1)`` of an (n, m) array, NaN for a row without a finite value (and no warning)."""
+    out = np.full(len(a), np.nan)
+    ok = np.isfinite(a).any(axis=1)
+    out[ok] = reduce(a[ok], axis=1)
+    return out
+
+
+def confidence_tables(run: TrackedRun, n_frames: int = 10) -> tuple[list[list[str]], list[list[str]]]:
+    """The least trusted joints and frames of a run, by its joint spread (empty without one).
+
+    Returns
+    -------
+    joints:
+        Rows ``[joint, mean spread, largest spread, frame of the largest]``, the J joints
+        by mean spread, largest first.
+    frames:
+        Rows ``[frame, mean spread, worst joint, its spread]``, the ``n_frames`` frames
+        of largest mean spread.
+    """
+    spread = run.joint_spread
+    if spread is None or not np.isfinite(spread).any():
+        return [], []
+    filled = np.where(np.isfinite(spread), spread, -np.inf)  # (F, J)
+    mean_j = _nan_reduce(np.nanmean, spread.T)  # (J,)
+    joints = [[JOINT_NAMES[j], f"{mean_j[j]:.0f} mm", f"{filled[:, j].max():.0f} mm",
+               str(int(run.frames[int(np.argmax(filled[:, j]))]))]
+              for j in np.argsort(-np.nan_to_num(mean_j, nan=-np.inf), kind="stable")]
+    mean_f = _nan_reduce(np.nanmean, spread)  # (F,)
+    order = np.argsort(-np.nan_to_num(mean_f, nan=-np.inf), kind="stable")[:n_frames]
+    frames = [[str(int(run.frames[i])), f"{mean_f[i]:.0f} mm", JOINT_NAMES[int(np.argmax(filled[i]))],
+               f"{filled[i].max():.0f} mm"] for i in order if np.isfinite(mean_f[i])]
+    return joints, frames
+
+
+def _grid(head: list[str], rows: list[list[str]]) -> str:
+    """A table of several columns, every cell escaped."""
+    out = ['<table class="grid"><thead><tr>', *(f"<th>{_esc(h)}</th>" for h in head), "</tr></thead><tbody>"]
+    out += ["<tr>" + "".join(f"<td>{_esc(c)}</td>" for c in row) + "</tr>" for row in rows]
+    out.append("</tbody></table>")
+    return "".join(out)
 
 
 def _overlay_video(run: TrackedRun, seq: Sequence, width: int, truth: np.ndarray | None) -> dict | None:
@@ -265,8 +320,20 @@ def render_report(run: TrackedRun, data: dict, title: str, sequence_label: str) 
     c = data["colours"]
     legend = (f'<span class="key" style="--c:{c["estimate"]}">estimate</span>'
               + (f'<span class="key" style="--c:{c["truth"]}">ground truth</span>' if data["truth3d"] else ""))
+    least_joints, least_frames = confidence_tables(run)
+    confidence = (
+        '<p class="note">How far the states the filter scored, weighted by their likelihood, move each joint '
+        "from the estimate (<code>joint_spread.csv</code>): large where the silhouettes cannot tell where a joint "
+        "is. It ranks joints and frames by how much to trust them; it is not an error bar.</p>"
+        '<h3>Mean joint spread (mm)</h3><canvas id="plot-spread" class="plot" width="720" height="180"></canvas>'
+        '<h3>Largest joint spread (mm)</h3><canvas id="plot-spread-max" class="plot" width="720" height="180">'
+        "</canvas><h3>Least trusted joints</h3>"
+        + _grid(["joint", "mean spread", "largest", "at frame"], least_joints)
+        + "<h3>Least trusted frames</h3>" + _grid(["frame", "mean spread", "worst joint", "its spread"], least_frames)
+        if least_joints else '<p class="note">No joint spread in this run (tracked before it was recorded).</p>')
     values = {
         "@TITLE@": _esc(title),
+        "@CONFIDENCE@": confidence,
         "@SUBTITLE@": subtitle,
         "@SEQUENCE@": _esc(sequence_label),
         "@SUMMARY@": _table(_summary_rows(run, data)) + hint,
@@ -370,6 +437,7 @@ _TEMPLATE = """<!DOCTYPE html>
 <h3>Log-likelihood</h3><canvas id="plot-ll" class="plot" width="720" height="180"></canvas>
 <h3>Filter time per frame (s)</h3><canvas id="plot-time" class="plot" width="720" height="180"></canvas>
 </section>
+<section id="confidence"><h2>Confidence</h2>@CONFIDENCE@</section>
 <section id="joints"><h2>Per joint</h2>@JOINTS@@CAMERAS@</section>
 <section id="settings"><h2>Settings (run.toml)</h2>@SETTINGS@</section>
 </main>
@@ -674,6 +742,10 @@ const viewer = (function () {
 linePlot($("plot-error"), DATA.frames, DATA.error_mm, DATA.colours.truth, "no ground truth");
 linePlot($("plot-ll"), DATA.frames, DATA.log_likelihood, "#3b7dd8");
 linePlot($("plot-time"), DATA.frames, DATA.seconds, "#2f9e6a");
+if ($("plot-spread")) {
+  linePlot($("plot-spread"), DATA.frames, DATA.spread_mean_mm, "#b5651d");
+  linePlot($("plot-spread-max"), DATA.frames, DATA.spread_max_mm, "#8a3c0f");
+}
 overlayPlayer();
 viewer.show(0);
 window.addEventListener("resize", () => { for (const p of plots) p.draw(); viewer.draw(); });

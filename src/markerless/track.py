@@ -31,6 +31,7 @@ import numpy as np
 from markerless.body import BodyModel, joint_positions, load_preset
 from markerless.body.fit import fit_subject
 from markerless.config import TrackConfig, make_filter
+from markerless.confidence import joint_spread
 from markerless.dynamics import load_delta
 from markerless.errors import InputError
 from markerless.export import write_model_bvh
@@ -53,6 +54,7 @@ class TrackResult:
     n_evaluations: np.ndarray  # (F,)
     seconds: np.ndarray  # (F,) filter time per frame
     empty_views: np.ndarray  # (F,) views with no foreground: > 0 marks a low-confidence frame
+    joint_spread_mm: np.ndarray  # (F, J) per-joint spread of the scored states (markerless.confidence)
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)  # (F, ...) each
 
 
@@ -103,20 +105,31 @@ def angles_row(model: BodyModel, frame: int, state: np.ndarray) -> list:
 
 
 class _Recorder:
-    """The per-frame results of a run so far, as lists that become ``track.npz`` arrays."""
+    """The per-frame results of a run so far, as lists that become ``track.npz`` arrays.
 
-    KEYS = ("frames", "states", "log_likelihood", "n_evaluations", "seconds", "empty_views")
+    Each frame's joint spread (:func:`markerless.confidence.joint_spread`) is computed
+    here from the states the filter scored (``scored(step)``), and the clouds are let go.
+    """
 
-    def __init__(self, model: BodyModel) -> None:
-        self.model = model
+    KEYS = ("frames", "states", "log_likelihood", "n_evaluations", "seconds", "empty_views", "joint_spread_mm")
+
+    def __init__(self, model: BodyModel, scored: Callable) -> None:
+        self.model, self.scored = model, scored
         self.lists: dict[str, list] = {k: [] for k in self.KEYS}
         self.diags: dict[str, list] = {}
 
     def __len__(self) -> int:
         return len(self.lists["frames"])
 
+    def spread(self, step) -> np.ndarray:
+        """``(J,)`` mm: the step's joint spread, from the states ``scored(step)`` returns."""
+        states, ll = self.scored(step)
+        centre = joint_positions(self.model, step.estimate[None])[0]
+        return joint_spread(joint_positions(self.model, states), ll, centre)
+
     def append(self, f: int, step, seconds: float, empty_views: int) -> None:
-        for key, value in zip(self.KEYS, (f, step.estimate, step.log_likelihood, step.n_evaluations, seconds, empty_views)):
+        values = (f, step.estimate, step.log_likelihood, step.n_evaluations, seconds, empty_views, self.spread(step))
+        for key, value in zip(self.KEYS, values):
             self.lists[key].append(value)
         for k, v in step.diagnostics.items():
             if np.size(v) <= self.model.D:  # scalars and states; particle clouds are not kept
@@ -134,6 +147,7 @@ class _Recorder:
             n_evaluations=np.array(rows["n_evaluations"], dtype=np.int64),
             seconds=np.array(rows["seconds"], dtype=np.float64),
             empty_views=np.array(rows["empty_views"], dtype=np.int64),
+            joint_spread_mm=np.array(rows["joint_spread_mm"], dtype=np.float64).reshape(F, len(JOINT_NAMES)),
             diagnostics={k: np.array(v[since:]) for k, v in self.diags.items()},
         )
 
@@ -142,6 +156,7 @@ class _Recorder:
         r = self.result(since)
         return dict(frames=r.frames, states=r.states, joints3d=r.joints3d, log_likelihood=r.log_likelihood,
                     n_evaluations=r.n_evaluations, seconds=r.seconds, empty_views=r.empty_views,
+                    joint_spread_mm=r.joint_spread_mm,
                     dof_names=np.array(self.model.dof_names), joint_names=np.array(JOINT_NAMES),
                     **{f"diag_{k}": v for k, v in r.diagnostics.items()})
 
@@ -232,7 +247,7 @@ def track_sequence(
     delta = load_delta(model, config.delta_file or None) * config.delta_scale
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     flt = make_filter(config, model, delta, n_views=len(views))
-    recorder = _Recorder(model)
+    recorder = _Recorder(model, flt.scored)
     extra = dict(init_residuals_mm=residuals, initial_state=state0, delta=delta, views=np.array(views),
                  fps=np.array(float(sequence.fps)),
                  likelihood_backend=np.array(likelihood.backend),
@@ -251,8 +266,11 @@ def track_sequence(
     stop = sequence.n_frames if config.stop is None else min(config.stop, sequence.n_frames)
     if started is not None:
         started(config.start + done, stop)
-    with JointsCsvWriter(out / "joints3d.csv", keep_rows=done if done else None) as jcsv, \
-            CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names], keep_rows=done if done else None) as acsv:
+    keep = done if done else None
+    with JointsCsvWriter(out / "joints3d.csv", keep_rows=keep) as jcsv, \
+            CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names], keep_rows=keep) as acsv, \
+            CsvRowWriter(out / "joint_spread.csv", ["frame", *JOINT_NAMES], keep_rows=keep,
+                         allow_nonfinite=True) as scsv:  # NaN: no state with a finite likelihood
         observations = iter_observations(sequence, config.observe_params, views, config.start + done, stop, plates)
         previous = np.asarray(recorder.lists["states"][-1]) if done else state0
         for f, obs in prefetch(observations):  # the next frame is read while this one is tracked
@@ -265,6 +283,7 @@ def track_sequence(
             previous = step.estimate
             jcsv.write(f, joint_positions(model, step.estimate[None])[0])
             acsv.write_row(angles_row(model, f, step.estimate))
+            scsv.write_row([f, *np.round(recorder.lists["joint_spread_mm"][-1], 3).tolist()])
             if len(recorder) % config.checkpoint_every == 0:
                 _write_checkpoint(out, recorder, flt, rng, since=saved)
                 saved = len(recorder)

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from markerless.dynamics import predict
 from markerless.filters.annealing import annealing_noise_scales, beta_for_survival, survival_rate
@@ -125,7 +125,8 @@ class AnnealedParticleFilter(ParticleSetFilter):
     ----------------
     ``betas (L,)``, ``survival_rates (L,)`` (measured D(β_m) per layer),
     ``noise_std (L, D)`` (σ_m), ``layer_best_log_likelihood (L,)``,
-    ``particles (N, D)`` and ``log_weights (N,)`` of the last layer.
+    ``particles (N, D)``, ``log_weights (N,)`` and ``log_likelihood (N,)`` (untempered)
+    of the last layer.
 
     ``StepResult.log_likelihood`` is the estimate's own with
     ``score_estimate``, else that of the best particle of the last layer.
@@ -172,5 +173,11 @@ class AnnealedParticleFilter(ParticleSetFilter):
                 "layer_best_log_likelihood": best_ll,
                 "particles": x.copy(),
                 "log_weights": lw.copy(),
+                "log_likelihood": ll.copy(),
             },
         )
+
+    @staticmethod
+    def scored(step: StepResult) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The last layer's N particles ``(N, D)`` and their (untempered) log-likelihoods ``(N,)``."""
+        return step.diagnostics["particles"], step.diagnostics["log_likelihood"]

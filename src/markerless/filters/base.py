@@ -158,6 +158,15 @@ class Filter(ABC):
     def initialised(self) -> bool:
         return self.rng is not None and bool(self._state)
 
+    @staticmethod
+    def scored(step: StepResult) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The states a step scored, as its diagnostics hold them: ``(S, D)`` and their log-likelihoods ``(S,)``.
+
+        What measures of confidence read (:mod:`markerless.confidence`); each filter
+        says which of its clouds these are.
+        """
+        raise NotImplementedError("this filter does not report the states it scored")
+
     # --------------------------------------------------------- checkpoints
     def get_state(self) -> dict[str, np.ndarray]:
         """Copies of the arrays that define the filter between frames.

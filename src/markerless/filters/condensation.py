@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from markerless.filters.base import ParticleSetFilter, StepResult, weighted_mean
 from markerless.filters.resampling import RESAMPLERS
@@ -122,6 +122,11 @@ class Condensation(ParticleSetFilter):
         super().__init__(model, delta)
         self.settings = CondensationSettings() if settings is None else settings
         self.N = self.settings.n_particles
+
+    @staticmethod
+    def scored(step: StepResult) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The N particles ``(N, D)`` and their log-likelihoods ``(N,)``."""
+        return step.diagnostics["particles"], step.diagnostics["log_weights"]
 
     def step(self, score: ScoreFn) -> StepResult:
         """Select, predict, measure, estimate (Isard & Blake 1998, §4)."""

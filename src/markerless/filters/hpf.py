@@ -330,7 +330,8 @@ class HierarchicalParticleFilter(ParticleSetFilter):
     (N, D)`` and ``coarse_log_weights (N,)``; ``coarse_ess ()``;
     ``fine_particles (M, D)``; ``fine_log_likelihood (M,)`` (totals; with
     several fine rounds, those of the last round, whose row 0 is the previous
-    round's estimate); ``chosen (K,)`` the fine candidate that gave each part its degrees of
+    round's estimate); ``tried_particles (M, D)`` and ``tried_log_likelihood (M,)``:
+    every fine round's particles and the limb search's draws, with their totals; ``chosen (K,)`` the fine candidate that gave each part its degrees of
     freedom (for "tree": in that part's depth pass; for "greedy": -1 where the part
     kept its starting value); ``n_evaluations_tree ()`` (the extra evaluations of "tree" or "greedy");
     ``limb_search_gain ()`` the log-likelihood the limb search added (0 without one).
@@ -376,6 +377,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
 
         # ---- fine level ---------------------------------------------------
         estimate, log_lik, n_tree, search_gain = x_c, None, 0, 0.0  # log_lik: None until the estimate is scored
+        tried: list[tuple[NDArray, NDArray]] = []  # every fine round's and limb-search draw's (states, totals)
         for r, m in enumerate(self._round_sizes()):
             omega = rng.standard_normal((m, self.D))  # (m, D)
             spread = cfg.fine_scale * cfg.fine_shrink**r * self.delta
@@ -389,6 +391,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
                 y[0] = estimate  # later rounds keep the current estimate as a candidate
             fine = self._evaluate(score, y)  # CalcBodyWeight: λ_j, eq. (7)
             n_eval += m
+            tried.append((y, fine.total))
             if cfg.aggregation == "paper":
                 estimate, chosen = aggregate_paper(y, fine.parts, self.part_of_dof)  # EstState, eqs. (6)-(8)
                 log_lik = None
@@ -401,7 +404,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
             if r == 0 and cfg.n_search:  # the limb search (not in the paper)
                 if log_lik is None:
                     log_lik, n_eval = self._score_one(score, estimate), n_eval + 1
-                estimate, searched = self._search_limbs(score, estimate, log_lik, rng)
+                estimate, searched = self._search_limbs(score, estimate, log_lik, rng, tried)
                 n_eval += cfg.n_search
                 search_gain, log_lik = searched - log_lik, searched
         n_eval += n_tree
@@ -426,11 +429,21 @@ class HierarchicalParticleFilter(ParticleSetFilter):
                 "coarse_ess": np.asarray(ess(lw)),
                 "fine_particles": y,
                 "fine_log_likelihood": fine.total,
+                "tried_particles": np.concatenate([t[0] for t in tried]),
+                "tried_log_likelihood": np.concatenate([t[1] for t in tried]),
                 "chosen": chosen,
                 "n_evaluations_tree": np.asarray(n_tree),
                 "limb_search_gain": np.asarray(search_gain),
             },
         )
+
+    @staticmethod
+    def scored(step: StepResult) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The coarse set (N, D), every fine particle and limb-search draw (M, D) and the estimate:
+        ``(N + M + 1, D)``, with their log-likelihoods ``(N + M + 1,)``."""
+        d = step.diagnostics
+        states = np.concatenate([d["coarse_particles"], d["tried_particles"], step.estimate[None]])
+        return states, np.concatenate([d["coarse_log_weights"], d["tried_log_likelihood"], [step.log_likelihood]])
 
     def _explore(self, y: NDArray[np.float64], n_wide: int, rng: np.random.Generator) -> None:
         """Redraw one rotation of each of the last ``n_wide`` rows of ``y (m, D)``
@@ -479,8 +492,8 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         """The log-likelihood of one state ``(D,)``."""
         return float(as_log_weights(self._evaluate(score, x[None]).total)[0])
 
-    def _search_limbs(self, score: ScoreFn, x: NDArray[np.float64], lx: float, rng: np.random.Generator
-                      ) -> tuple[NDArray[np.float64], float]:
+    def _search_limbs(self, score: ScoreFn, x: NDArray[np.float64], lx: float, rng: np.random.Generator,
+                      tried: list) -> tuple[NDArray[np.float64], float]:
         """The limb search: each of ``search_limbs`` in turn redrawn S times on ``x (D,)``.
 
         Each limb's rotations are drawn uniformly within their limits (within ±π
@@ -490,13 +503,15 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         which the fine level's few-δ moves of eq. (5) cannot reach, is found
         again on the body as it stands, and the later fine rounds refine it.
 
-        Returns the estimate ``(D,)`` and its log-likelihood.
+        Returns the estimate ``(D,)`` and its log-likelihood; each limb's draws and their
+        log-likelihoods are appended to ``tried``.
         """
         S = self.settings.search_draws
         for dofs in self.search_dofs:  # (D,) bool: one limb's rotations
             cand = np.repeat(x[None], S, axis=0)  # (S, D)
             cand[:, dofs] = rng.uniform(*redraw_range(cand[:, dofs], self.lower[dofs], self.upper[dofs]))
             total = as_log_weights(self._evaluate(score, cand).total)  # (S,)
+            tried.append((cand, total))
             b = int(np.argmax(total))
             if total[b] > lx + self.settings.search_margin:
                 x, lx = cand[b], float(total[b])

@@ -4,7 +4,15 @@ Vicon Nexus, Qualisys, Mokka, OpenSim and ezc3d read it; this module writes and
 reads the points through the ``c3d`` package (py-c3d, the ``export`` extra)::
 
     write_c3d("walk.c3d", joints3d, fps=60.0)          # (F, 15, 3) mm, world; z up in the file
+    write_c3d("walk.c3d", joints3d, fps=60.0, residuals=spread)   # and each point's residual (F, 15) mm
     data = read_c3d("walk.c3d")                        # C3dData: names, first_frame, rate, points (F, P, 3)
+
+A point's *residual* is the file's word for how much to trust it (a motion-capture
+system writes the reconstruction's error there); ``markerless export --c3d`` writes
+the tracker's per-joint spread (``track.npz``'s ``joint_spread_mm``,
+:mod:`markerless.confidence`). The format stores it as a byte times ``|POINT:SCALE|``,
+so the scale is chosen to hold the largest residual to the nearest millimetre or
+better (1 mm steps up to 255 mm).
 
 Points are given and returned in the world's millimetres and z-up axes
 (:mod:`markerless.io.units`).
@@ -55,12 +63,16 @@ class C3dData:
         Point rate (Hz; stored as a 32-bit float in the file).
     points:
         ``(F, P, 3)`` mm, world axes; NaN where a point is invalid (residual < 0).
+    residuals:
+        ``(F, P)`` mm: each point's residual (0: a computed point without one); NaN
+        where invalid.
     """
 
     names: tuple[str, ...]
     first_frame: int
     rate: float
     points: np.ndarray
+    residuals: np.ndarray | None = None
 
 
 def write_c3d(
@@ -70,10 +82,12 @@ def write_c3d(
     names: Sequence[str] = JOINT_NAMES,
     first_frame: int = 0,
     y_up: bool = False,
+    residuals: np.ndarray | None = None,
 ) -> None:
     """Write points as a C3D file: float storage, mm, no analog channels.
 
-    Each point has residual 0 (a computed point) or -1 (invalid, where NaN).
+    Each point has residual 0 (a computed point) or -1 (invalid, where NaN), or
+    the one ``residuals`` gives it.
     ``POINT:X_SCREEN``/``Y_SCREEN`` say which axes point right and up on screen
     (``+X``/``+Z`` for z-up, ``+X``/``+Y`` for y-up), as viewers such as Mokka use.
 
@@ -92,10 +106,23 @@ def write_c3d(
     y_up:
         Write y-up axes (:data:`~markerless.io.units.WORLD_TO_Y_UP`); default keeps the world's z-up,
         the usual lab convention.
+    residuals:
+        ``(F, P)`` mm >= 0, each point's residual (NaN: none, written as 0). Stored in
+        steps of ``|POINT:SCALE|`` = max(1, largest / 255) mm; a positive residual is
+        written as at least one step, as 0 means "no residual".
     """
     c3d = _c3d()
     joints = check_points(joints, names)
     fps = check_fps(fps)
+    scale = 1.0
+    if residuals is not None:
+        residuals = np.asarray(residuals, np.float64)
+        if residuals.shape != joints.shape[:2] or (residuals < 0).any():
+            raise InputError(f"residuals must be {joints.shape[:2]} values >= 0, got shape {residuals.shape}",
+                             field="residuals")
+        residuals = np.nan_to_num(residuals, nan=0.0)
+        scale = max(1.0, float(residuals.max(initial=0.0)) / 255.0)
+        steps = np.where(residuals > 0, np.maximum(np.rint(residuals / scale), 1.0), 0.0)
     if int(first_frame) != first_frame or first_frame < 0:
         raise InputError(f"first_frame must be a non-negative integer, got {first_frame!r}",
                          field="first_frame")
@@ -103,8 +130,8 @@ def write_c3d(
     missing = np.isnan(xyz).any(axis=2)                                # (F, P)
     data = np.zeros(xyz.shape[:2] + (5,), dtype=np.float32)            # x y z residual cameras
     data[..., :3] = np.where(missing[..., None], 0.0, xyz)
-    data[..., 3] = np.where(missing, -1.0, 0.0)
-    writer = c3d.Writer(point_rate=fps, analog_rate=0.0, point_scale=-1.0, point_units="mm")
+    data[..., 3] = np.where(missing, -1.0, 0.0 if residuals is None else steps * scale)
+    writer = c3d.Writer(point_rate=fps, analog_rate=0.0, point_scale=-scale, point_units="mm")
     writer.set_point_labels(list(names))
     writer.set_start_frame(int(first_frame) + 1)
     writer.set_screen_axis("+X", "+Y" if y_up else "+Z")
@@ -153,6 +180,8 @@ def read_c3d(path: str | Path, y_up: bool = False) -> C3dData:
     if units.lower() not in UNIT_ALIASES:
         raise InputError(f"unknown POINT:UNITS {units!r}", path=path, field="POINT:UNITS")
     data = np.array(frames, dtype=np.float64).reshape(len(frames), len(names), 5)
-    xyz = np.where((data[..., 3] < 0)[..., None], np.nan, data[..., :3])
-    return C3dData(names=names, first_frame=first, rate=rate,
-                   points=to_world(xyz, UNIT_MM[UNIT_ALIASES[units.lower()]], y_up))
+    invalid = data[..., 3] < 0
+    xyz = np.where(invalid[..., None], np.nan, data[..., :3])
+    mm = UNIT_MM[UNIT_ALIASES[units.lower()]]
+    return C3dData(names=names, first_frame=first, rate=rate, points=to_world(xyz, mm, y_up),
+                   residuals=np.where(invalid, np.nan, data[..., 3] * mm))

@@ -68,6 +68,19 @@ class TrackedRun:
         return len(self.frames)
 
     @property
+    def joint_spread(self) -> np.ndarray | None:
+        """``(F, J)`` mm: the per-joint spread of each frame (``joint_spread_mm``), or None for a run
+        made before it was recorded (:mod:`markerless.confidence`)."""
+        spread = self.arrays.get("joint_spread_mm")
+        if spread is None:
+            return None
+        spread = np.asarray(spread, float)
+        if spread.shape != (self.n_frames, len(JOINT_NAMES)):
+            raise InputError(f"expected shape ({self.n_frames}, {len(JOINT_NAMES)}), got {spread.shape}",
+                             path=self.root / "track.npz", field="joint_spread_mm")
+        return spread
+
+    @property
     def config(self) -> dict:
         """The ``[config]`` table of ``run.toml`` (empty when absent)."""
         return dict(self.settings.get("config", {}))

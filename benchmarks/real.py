@@ -1,0 +1,77 @@
+"""The real recording end to end: distance to the hand-annotated peer estimate (there is no ground truth).
+
+    python benchmarks/real.py [--seeds 0 1 2] [--real-dir ../shared/data/real/pose2sim-static]
+
+Tracks ``pose2sim-static`` (a man standing still in a T-pose, 4 calibrated 1080×1920
+cameras, 11 frames; its README says how its plates and peer were made) with
+``TrackConfig``'s defaults from its ``init_joints.csv`` and its plates, once per seed, and
+prints a Markdown row per seed and their mean: the mean distance of the tracked joints to
+``peer_manual.csv`` at the first frame and over all frames, the three joints farthest from
+the peer, the mean joint spread (markerless.confidence) and the silhouette precision and
+recall (``markerless evaluate``). The peer is good to 2-4 cm by its maker's account and the
+calibration's views disagree by about 20 px (the README), so distances of a few
+centimetres are what agreement looks like here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from _common import machine
+from markerless.evaluate import evaluate_run
+from markerless.io.joints_csv import read_joints_csv
+from markerless.joints import JOINT_NAMES
+from markerless.track import TrackConfig, track_sequence
+
+_LAYOUT = Path("shared", "data", "real", "pose2sim-static")
+
+
+def find_real_dir() -> Path | None:
+    """The recording beside the checkout (the developer layout), or None."""
+    for above in Path(__file__).resolve().parents[1].parents:
+        if (above / _LAYOUT / "calibration.toml").is_file():
+            return above / _LAYOUT
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--real-dir", type=Path, default=None, help="the recording (default: ../shared/data/real/...)")
+    parser.add_argument("--out", type=Path, default=None, help="where the runs go (default: a temporary folder)")
+    args = parser.parse_args(argv)
+    seq = args.real_dir or find_real_dir()
+    if seq is None or not (seq / "calibration.toml").is_file():
+        print("no real recording: pass --real-dir (shared/data/README.md)", file=sys.stderr)
+        return 2
+    _, peer = read_joints_csv(seq / "peer_manual.csv")
+    print(f"{seq.name}, TrackConfig defaults, {machine()}\n")
+    print("| seed | frame 0 (mm) | all frames (mm) | farthest joints (mm, all frames) | mean spread (mm) | "
+          "precision | recall |\n|---|---|---|---|---|---|---|")
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="markerless-real-") as tmp:
+        root = args.out or Path(tmp)
+        for seed in args.seeds:
+            out = root / f"seed{seed}"
+            result = track_sequence(seq, out, TrackConfig(seed=seed))
+            metrics = evaluate_run(out, seq)
+            d = np.linalg.norm(result.joints3d - peer[result.frames], axis=-1)  # (F, J)
+            per_joint = d.mean(axis=0)
+            far = ", ".join(f"{JOINT_NAMES[j]} {per_joint[j]:.0f}" for j in np.argsort(-per_joint)[:3])
+            rows.append((d[0].mean(), d.mean(), result.joint_spread_mm.mean(), metrics.precision, metrics.recall))
+            print(f"| {seed} | {d[0].mean():.1f} | {d.mean():.1f} | {far} | {rows[-1][2]:.0f} | "
+                  f"{metrics.precision:.3f} | {metrics.recall:.3f} |", flush=True)
+    r = np.array(rows)
+    sd = r.std(axis=0, ddof=1) if len(r) > 1 else np.zeros(r.shape[1])
+    print(f"| mean ± std | {r[:, 0].mean():.1f} ± {sd[0]:.1f} | {r[:, 1].mean():.1f} ± {sd[1]:.1f} | | "
+          f"{r[:, 2].mean():.0f} | {r[:, 3].mean():.3f} | {r[:, 4].mean():.3f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

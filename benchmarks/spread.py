@@ -1,0 +1,135 @@
+"""Does the per-joint spread (markerless.confidence) say where the track is wrong? Spearman against the error.
+
+Two uses, both on sequences with ground truth:
+
+    # design, on the TUNING set: track with a collector that keeps each frame's scored states,
+    # then score variants of the measure offline (tempered weights at several β, states within Δ
+    # log units of the best), all from the same runs
+    python benchmarks/spread.py design SEQ [SEQ ...] [--frames 60] [--seeds 0]
+
+    # report, on finished runs (e.g. the unseen family's): the spread written in track.npz
+    python benchmarks/spread.py report RUN:SEQ [RUN:SEQ ...]
+
+Each prints the Spearman rank correlation between the spread s_fj and the true error
+|X̂_fj − X_fj| over all frames f and joints j of all the runs pooled, and per run; and the
+mean spread and error per joint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import spearmanr
+
+from markerless.body import joint_positions
+from markerless.confidence import joint_spread
+from markerless.io.joints_csv import read_joints_csv
+from markerless.joints import JOINT_NAMES
+from markerless.track import TrackConfig, track_sequence
+
+BETAS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+WITHIN = (0.5, 1.0, 2.0, 4.0)
+
+
+def _errors(out: Path, seq: Path) -> np.ndarray:
+    """(F, J) mm: the run's joint errors against the sequence's ground truth, frame by frame."""
+    frames, estimate = read_joints_csv(out / "joints3d.csv")
+    gt_frames, truth = read_joints_csv(seq / "groundtruth.csv")
+    index = {int(f): i for i, f in enumerate(gt_frames)}
+    return np.linalg.norm(estimate - truth[[index[int(f)] for f in frames]], axis=-1)
+
+
+def _within(joints: np.ndarray, ll: np.ndarray, centre: np.ndarray, delta: float) -> np.ndarray:
+    """(J,) RMS distance from the estimate of the states within ``delta`` log units of the best."""
+    near = ll >= np.nanmax(ll) - delta
+    return np.sqrt(((joints[near] - centre) ** 2).sum(-1).mean(0))
+
+
+def design(seqs: list[Path], frames: int, seeds: list[int], out_root: Path) -> int:
+    variants: dict[str, list[np.ndarray]] = {}
+    errors = []
+    for seq in seqs:
+        for seed in seeds:
+            clouds = []
+
+            def keep(f, obs, step, model, rig, clouds=clouds):
+                from markerless.filters import HierarchicalParticleFilter
+
+                states, ll = HierarchicalParticleFilter.scored(step)
+                n_coarse = len(step.diagnostics["coarse_particles"])
+                clouds.append((joint_positions(model, states).astype(np.float32), ll,
+                               joint_positions(model, step.estimate[None])[0], n_coarse))
+
+            out = out_root / f"{seq.name}_{seed}"
+            track_sequence(seq, out, TrackConfig(seed=seed, stop=frames, views=("C1", "C2", "C3", "C4")),
+                           collectors=[keep])
+            errors.append(_errors(out, seq))
+            np.savez_compressed(out / "clouds.npz", joints=np.stack([c[0] for c in clouds]),
+                                log_likelihood=np.stack([c[1] for c in clouds]),
+                                centre=np.stack([c[2] for c in clouds]), n_coarse=clouds[0][3], error=errors[-1])
+            rows: dict[str, list] = {}
+            for J, ll, centre, n_coarse in clouds:
+                for b in BETAS:
+                    rows.setdefault(f"tempered β={b:g}", []).append(joint_spread(J, ll, centre, b))
+                for d in WITHIN:
+                    rows.setdefault(f"within {d:g} log units", []).append(_within(J, ll, centre, d))
+                for b in (1.0, 2.0):
+                    rows.setdefault(f"fine rounds and limb search only, β={b:g}", []).append(
+                        joint_spread(J[n_coarse:], ll[n_coarse:], centre, b))
+                    rows.setdefault(f"coarse set only, β={b:g}", []).append(
+                        joint_spread(J[:n_coarse], ll[:n_coarse], centre, b))
+            for name, values in rows.items():
+                variants.setdefault(name, []).append(np.array(values))
+            print(f"tracked {seq.name} seed {seed}: {len(clouds)} frames, 3D error {errors[-1].mean():.1f} mm",
+                  flush=True)
+    error = np.concatenate(errors).ravel()
+    print("\n| measure | Spearman (all runs pooled) | per run |\n|---|---|---|")
+    for name, values in variants.items():
+        pooled = spearmanr(np.concatenate(values).ravel(), error).statistic
+        per = ", ".join(f"{spearmanr(v.ravel(), e.ravel()).statistic:.2f}" for v, e in zip(values, errors))
+        print(f"| {name} | {pooled:.3f} | {per} |")
+    return 0
+
+
+def report(pairs: list[tuple[Path, Path]]) -> int:
+    spreads, errors, names = [], [], []
+    for out, seq in pairs:
+        with np.load(out / "track.npz", allow_pickle=False) as npz:
+            spreads.append(npz["joint_spread_mm"])
+        errors.append(_errors(out, seq))
+        names.append(out.name)
+    s, e = np.concatenate(spreads), np.concatenate(errors)
+    print(f"Spearman over {s.size} (frame, joint) pairs of {len(pairs)} runs: "
+          f"{spearmanr(s.ravel(), e.ravel()).statistic:.3f}")
+    print("\n| run | frames | Spearman | mean spread mm | mean error mm |\n|---|---|---|---|---|")
+    for name, sp, er in zip(names, spreads, errors):
+        print(f"| {name} | {len(sp)} | {spearmanr(sp.ravel(), er.ravel()).statistic:.2f} | {sp.mean():.1f} | "
+              f"{er.mean():.1f} |")
+    print("\n| joint | mean spread mm | mean error mm | Spearman over frames |\n|---|---|---|---|")
+    for j, joint in enumerate(JOINT_NAMES):
+        print(f"| {joint} | {s[:, j].mean():.1f} | {e[:, j].mean():.1f} | "
+              f"{spearmanr(s[:, j], e[:, j]).statistic:.2f} |")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="mode", required=True)
+    d = sub.add_parser("design", help="variants of the measure on freshly tracked sequences (the tuning set)")
+    d.add_argument("seqs", nargs="+", type=Path)
+    d.add_argument("--frames", type=int, default=60)
+    d.add_argument("--seeds", type=int, nargs="+", default=[0])
+    d.add_argument("--out", type=Path, default=Path("/tmp/markerless-spread"))
+    r = sub.add_parser("report", help="the spread of finished runs, RUN:SEQ pairs")
+    r.add_argument("pairs", nargs="+")
+    args = parser.parse_args(argv)
+    if args.mode == "design":
+        return design(args.seqs, args.frames, args.seeds, args.out)
+    return report([tuple(Path(p) for p in pair.split(":", 1)) for pair in args.pairs])
+
+
+if __name__ == "__main__":
+    sys.exit(main())
