@@ -223,6 +223,91 @@ def test_cameras_of_different_sizes_track_each_at_its_own_size(seq, tmp_path):
     assert (ma.precision, ma.recall, ma.mpjpe_mm) == (mb.precision, mb.recall, mb.mpjpe_mm)
 
 
+def test_a_second_person_far_from_the_body_does_not_pull_the_track(seq, tmp_path):
+    """A blob far from the person in C1's masks: kept out by near_model, the run is the run without it."""
+    import shutil
+
+    import cv2
+
+    crowded = tmp_path / "crowded"
+    shutil.copytree(seq, crowded)
+    for path in (crowded / "masks" / "C1").iterdir():
+        mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        assert not mask[10:130, 10:60].any()
+        mask[10:130, 10:60] = 255  # someone standing in the corner of the room
+        cv2.imwrite(str(path), mask)
+    config = TrackConfig(**SMALL, stop=4)
+    for name, folder, cfg in (("plain", seq, config), ("crowded", crowded, config),
+                              ("unfiltered", crowded, replace(config, near_model=0.0))):
+        track_sequence(folder, tmp_path / name, cfg)
+    plain, crowded_run, unfiltered = (_arrays(tmp_path / n) for n in ("plain", "crowded", "unfiltered"))
+    for k, v in plain.items():
+        np.testing.assert_array_equal(v, crowded_run[k], err_msg=k)
+    assert not np.array_equal(plain["states"], unfiltered["states"])  # without the filter the blob is scored
+
+
+@pytest.fixture(scope="module")
+def no_plates(tmp_path_factory) -> tuple[Path, Path]:
+    """A walk rendered twice, the same images: without plates or masks, and with plates and exact masks."""
+    root = tmp_path_factory.mktemp("plates")
+    joints = motion_joints(gait_motion(n_frames=30, fps=60.0))
+    for name, plates, masks in (("without", False, "none"), ("with", True, "exact")):
+        synthesize(joints, 60.0, root / name, default_rig(2), SynthSettings(masks=masks, plates=plates, seed=4),
+                   name="walk", rng=np.random.default_rng(4))
+    return root / "without", root / "with"
+
+
+def test_without_plates_the_plates_are_learnt_from_the_video(no_plates, tmp_path):
+    """The learnt plates, refined by the light track, find the person far better than the plain median.
+
+    In 30 frames the walker covers much of his own path, so the plain median keeps him
+    (mask IoU about 0.6 against the exact masks); leaving out the tracked model's region
+    gives about 0.85 (0.94 with the true plates).
+    """
+    import cv2
+
+    from markerless.io.sequence import open_sequence
+    from markerless.observe import PlateForeground, learn_plate, mask_iou, sample_frames
+    from markerless.scene import read_plates
+
+    without, with_plates = no_plates
+    assert not (without / "background").exists()
+    assert cv2.imread(str(without / "images" / "C1" / "000007.jpg")).tobytes() == \
+        cv2.imread(str(with_plates / "images" / "C1" / "000007.jpg")).tobytes()  # the same frames
+    out = tmp_path / "out"
+    config = TrackConfig(**SMALL)
+    result = track_sequence(without, out, config)
+    assert result.empty_views.sum() == 0
+    plates = read_plates(out)
+    assert sorted(plates) == ["C1", "C2"]
+    assert 'source = "median"' in (out / "learnt_plates" / "plates.toml").read_text()
+    seq = open_sequence(with_plates)
+    frames = sample_frames(seq.n_frames, 25)
+    for cam, plate in plates.items():
+        plain = learn_plate(np.stack([seq.read_frame(cam, int(f)) for f in frames]), frames).plate
+        iou = {}
+        for name, p in (("learnt", plate), ("plain", plain)):
+            fg = PlateForeground(p)
+            iou[name] = np.mean([mask_iou(fg.apply(seq.read_frame(cam, f)), seq.read_mask(cam, f))
+                                 for f in range(seq.n_frames)])
+        assert iou["learnt"] > 0.75 and iou["learnt"] > iou["plain"] + 0.1, (cam, iou)
+    learnt, exact = evaluate_run(out, without), evaluate_run(out, with_plates)  # the run's plates; exact masks
+    assert abs(learnt.precision - exact.precision) < 0.1 and abs(learnt.recall - exact.recall) < 0.1
+
+    def crash(f, *_):
+        if f == 5:
+            raise KeyboardInterrupt
+
+    cut = tmp_path / "cut"
+    with pytest.raises(KeyboardInterrupt):
+        track_sequence(without, cut, config, collectors=[crash])
+    track_sequence(without, cut, config, resume=True)  # reads the plates back from the run folder
+    for k, v in _arrays(out).items():
+        np.testing.assert_array_equal(v, _arrays(cut)[k], err_msg=k)
+    track_sequence(without, tmp_path / "mog", replace(config, background="mog", stop=2))
+    assert not (tmp_path / "mog" / "learnt_plates").exists()
+
+
 def test_bad_views_named(seq, tmp_path):
     result = CliRunner().invoke(app, ["track", str(seq), "--out", str(tmp_path / "o"), "--views", "C9"])
     assert result.exit_code == 2
