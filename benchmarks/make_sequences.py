@@ -158,9 +158,9 @@ def cache_root() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "markerless"
 
 
-CODE_PATHS = ("track.py", "config.py", "schema.py", "scoring.py", "filters", "likelihood.py", "kernels.py",
-              "dynamics.py", "observe", "foreground_kernels.py", "outline.py", "body", "cameras.py", "evaluate.py",
-              "metrics.py", "io", "data", "presets")
+CODE_PATHS = ("track.py", "config.py", "scene.py", "confidence.py", "schema.py", "scoring.py", "filters",
+              "likelihood.py", "kernels.py", "dynamics.py", "observe", "foreground_kernels.py", "outline.py", "body",
+              "cameras.py", "evaluate.py", "metrics.py", "io", "data", "presets")
 """Package files whose source is hashed into every run's key (what tracking and scoring depend on)."""
 
 

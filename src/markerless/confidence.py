@@ -44,7 +44,7 @@ import numpy as np
 
 __all__ = ["SPREAD_BETA", "joint_spread"]
 
-SPREAD_BETA = 0.5
+SPREAD_BETA = 1.0
 """β of eq. (1), chosen on the tuning set (docs/results.md)."""
 
 

@@ -1,0 +1,110 @@
+"""Issue 23 on the unseen family: no plates, a distractor, and the joint spread, against the exact truth.
+
+    python benchmarks/real_footage.py u_catch_noplates_distractor u_catch u_turn_noplates u_turn --seeds 0 1 2
+    python benchmarks/real_footage.py --family --seeds 0       # every sequence of benchmarks/unseen.toml
+
+Each sequence (a folder of ``$MARKERLESS_CACHE/unseen``, rendered by ``make_unseen.py``;
+the no-plates-and-distractor variant with ``--variants``) is tracked with ``TrackConfig``'s
+defaults on its four headline views C1-C4, once per seed, into
+``$MARKERLESS_CACHE/real_footage/<code hash>/<sequence>_<seed>`` (reused when complete).
+While it tracks, a collector compares each frame's foreground, *as the tracker used it*
+(learnt plates, only the components near the body), with the exact masks of
+``truth/masks/`` (mask IoU per view). The table gives per sequence the 3D error (mean ±
+std over the seeds), the mask IoU per headline view, and the Spearman correlation of the
+per-joint spread (``joint_spread_mm``) with the joint error over all frames and joints;
+then the Spearman of all runs pooled. Runs two tracks at a time, one numba thread each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one run per core
+
+import numpy as np  # noqa: E402
+
+from make_sequences import cache_root, code_hash  # noqa: E402
+
+HEADLINE = ("C1", "C2", "C3", "C4")
+
+
+def run_one(job: tuple[str, int, str]) -> dict:
+    """Track one (sequence, seed); the per-frame joint errors, spread and per-view mask IoU, as JSON data."""
+    import cv2
+    from scipy.stats import spearmanr
+
+    from markerless.io.joints_csv import read_joints_csv
+    from markerless.observe import mask_iou
+    from markerless.track import TrackConfig, track_sequence
+
+    folder, seed, out = Path(job[0]), job[1], Path(job[2])
+    done = out / "result.json"
+    if done.is_file():
+        return json.loads(done.read_text())
+    iou: list[list[float]] = []
+
+    def compare(f, obs, step, model, rig):
+        truth = [cv2.imread(str(folder / "truth" / "masks" / cam / f"{f:06d}.png"), cv2.IMREAD_GRAYSCALE) > 127
+                 for cam in rig.names]
+        iou.append([mask_iou(obs.view_mask(v), t) for v, t in enumerate(truth)])
+
+    result = track_sequence(folder, out, TrackConfig(seed=seed, views=HEADLINE), collectors=[compare])
+    gt_frames, truth = read_joints_csv(folder / "groundtruth.csv")
+    index = {int(f): i for i, f in enumerate(gt_frames)}
+    error = np.linalg.norm(result.joints3d - truth[[index[int(f)] for f in result.frames]], axis=-1)  # (F, J)
+    record = {"sequence": folder.name, "seed": seed, "error_mm": error.tolist(),
+              "spread_mm": result.joint_spread_mm.tolist(), "iou": iou,
+              "spearman": float(spearmanr(result.joint_spread_mm.ravel(), error.ravel()).statistic)}
+    done.write_text(json.dumps(record))
+    return record
+
+
+def main(argv: list[str] | None = None) -> int:
+    from scipy.stats import spearmanr
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sequences", nargs="*", help="folder names under $MARKERLESS_CACHE/unseen")
+    parser.add_argument("--family", action="store_true", help="every [[sequence]] of benchmarks/unseen.toml")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args(argv)
+    names = list(args.sequences)
+    if args.family:
+        import tomllib
+
+        recipes = tomllib.loads((Path(__file__).with_name("unseen.toml")).read_text())
+        names += [t["name"] for t in recipes["sequence"] if t["name"] not in names]
+    root = cache_root() / "unseen"
+    missing = [n for n in names if not (root / n / "recipe.json").is_file()]
+    if missing or not names:
+        print(f"not rendered under {root}: {missing or 'no sequence named'} (benchmarks/make_unseen.py)",
+              file=sys.stderr)
+        return 2
+    runs = cache_root() / "real_footage" / code_hash()
+    jobs = [(str(root / n), s, str(runs / f"{n}_{s}")) for n in names for s in args.seeds]
+    with ProcessPoolExecutor(args.jobs) as pool:
+        records = list(pool.map(run_one, jobs))
+    print(f"runs: {runs}\n")
+    print("| sequence | 3D error mm (seeds " + ",".join(map(str, args.seeds)) + ") | mask IoU C1-C4 | "
+          "spread vs error, Spearman |\n|---|---|---|---|")
+    for n in names:
+        mine = [r for r in records if r["sequence"] == n]
+        err = np.array([np.mean(r["error_mm"]) for r in mine])
+        iou = np.mean([np.mean(r["iou"], axis=0) for r in mine], axis=0)
+        sd = f" ± {err.std(ddof=1):.1f}" if len(err) > 1 else ""
+        print(f"| {n} | {err.mean():.1f}{sd} | {' '.join(f'{v:.3f}' for v in iou)} | "
+              f"{np.mean([r['spearman'] for r in mine]):.2f} |")
+    s = np.concatenate([np.ravel(r["spread_mm"]) for r in records])
+    e = np.concatenate([np.ravel(r["error_mm"]) for r in records])
+    print(f"\nSpearman of the joint spread with the joint error, all {len(records)} runs pooled "
+          f"({e.size} frame-joint pairs): {spearmanr(s, e).statistic:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

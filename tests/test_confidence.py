@@ -1,0 +1,75 @@
+"""The per-joint spread (markerless.confidence): its formula, and that it grows where the silhouettes cannot tell."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from markerless.body import joint_positions, load_preset
+from markerless.cameras import default_rig
+from markerless.confidence import joint_spread
+from markerless.config import TrackConfig, hpf_settings
+from markerless.filters import FILTERS, HierarchicalParticleFilter
+from markerless.joints import JOINT_INDEX
+from markerless.likelihood import FrameScore, SilhouetteLikelihood
+from markerless.observe import observe_frame
+from markerless.outline import render_silhouettes
+
+
+def test_joint_spread_is_the_tempered_rms_distance_from_the_estimate():
+    centre = np.zeros((2, 3))
+    joints = np.array([[[0.0, 0, 0], [0, 0, 0]], [[3.0, 4, 0], [0, 0, 6]], [[0.0, 0, 0], [0, 0, 0]]])  # (S=3, J=2, 3)
+    ll = np.array([-1.0, -1.0 - np.log(2.0), -np.inf])  # weights 2 : 1 : 0 at β = 1
+    np.testing.assert_allclose(joint_spread(joints, ll, centre, beta=1.0), [np.sqrt(25 / 3), np.sqrt(36 / 3)])
+    # β = 2 squares the likelihood ratio: weights 4 : 1
+    np.testing.assert_allclose(joint_spread(joints, ll, centre, beta=2.0), [np.sqrt(25 / 5), np.sqrt(36 / 5)])
+    assert np.isnan(joint_spread(joints, np.full(3, -np.inf), centre)).all()
+    with pytest.raises(ValueError):
+        joint_spread(joints, ll[:2], centre)
+    with pytest.raises(ValueError):
+        joint_spread(joints, ll, centre, beta=0.0)
+
+
+@pytest.mark.parametrize("name", sorted(FILTERS))
+def test_every_filter_reports_the_states_it_scored(name):
+    model, rig = load_preset("default"), default_rig(2)
+    x = model.rest_state()
+    x[model.dof_index("root_tz")] = 950.0
+    config = TrackConfig(filter=name, coarse=30, fine=40, particles=30, layers=2)
+    from markerless.config import make_filter
+
+    flt = make_filter(config, model, None, n_views=2)
+    flt.initialise(x, np.random.default_rng(0))
+    score = FrameScore(SilhouetteLikelihood(model, rig), observe_frame(render_silhouettes(model, x, rig)))
+    step = flt.step(score)
+    states, ll = flt.scored(step)
+    assert states.shape[1] == model.D and ll.shape == (len(states),) and np.isfinite(ll).all()
+    np.testing.assert_allclose(score(states[-5:]).total, ll[-5:])  # what was scored, as it was scored
+
+
+def test_the_spread_grows_where_the_silhouettes_cannot_tell():
+    """A forearm folded across the belly lies inside the torso's outline in the front and back views:
+    the right elbow's spread grows against the arm held out to the side; the left arm's stays."""
+    model, rig = load_preset("default"), default_rig(4)
+    lik = SilhouetteLikelihood(model, rig)
+    settings = hpf_settings(TrackConfig(), n_views=4)
+    poses = {"side": {"r_shoulder_abd": 0.8},
+             "belly": {"r_shoulder_flex": 0.4, "r_shoulder_rot": -1.5, "r_elbow_flex": 1.6}}
+    spread = {}
+    for name, dofs in poses.items():
+        x = model.rest_state()
+        x[model.dof_index("root_tz")] = 950.0
+        for dof, value in dofs.items():
+            x[model.dof_index(dof)] = value
+        score = FrameScore(lik, observe_frame(render_silhouettes(model, x, rig)))
+        runs = []
+        for seed in range(4):
+            flt = HierarchicalParticleFilter(model, None, settings)
+            flt.initialise(x, np.random.default_rng(seed))
+            step = flt.step(score)
+            states, ll = flt.scored(step)
+            runs.append(joint_spread(joint_positions(model, states), ll, joint_positions(model, step.estimate[None])[0]))
+        spread[name] = np.mean(runs, axis=0)
+    r, l = JOINT_INDEX["r_elbow"], JOINT_INDEX["l_elbow"]
+    assert spread["belly"][r] > 1.2 * spread["side"][r], spread
+    assert 0.75 < spread["belly"][l] / spread["side"][l] < 1.33, spread
