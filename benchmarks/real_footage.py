@@ -2,6 +2,7 @@
 
     python benchmarks/real_footage.py u_catch_noplates_distractor u_catch u_turn_noplates u_turn --seeds 0 1 2
     python benchmarks/real_footage.py --family --seeds 0       # every sequence of benchmarks/unseen.toml
+    python benchmarks/real_footage.py u_catch_noplates_distractor --set near_model=0   # one setting changed
 
 Each sequence (a folder of ``$MARKERLESS_CACHE/unseen``, rendered by ``make_unseen.py``;
 the no-plates-and-distractor variant with ``--variants``) is tracked with ``TrackConfig``'s
@@ -33,7 +34,7 @@ from make_sequences import cache_root, code_hash  # noqa: E402
 HEADLINE = ("C1", "C2", "C3", "C4")
 
 
-def run_one(job: tuple[str, int, str]) -> dict:
+def run_one(job: tuple[str, int, str, dict]) -> dict:
     """Track one (sequence, seed); the per-frame joint errors, spread and per-view mask IoU, as JSON data."""
     import cv2
     from scipy.stats import spearmanr
@@ -42,7 +43,7 @@ def run_one(job: tuple[str, int, str]) -> dict:
     from markerless.observe import mask_iou
     from markerless.track import TrackConfig, track_sequence
 
-    folder, seed, out = Path(job[0]), job[1], Path(job[2])
+    folder, seed, out, settings = Path(job[0]), job[1], Path(job[2]), job[3]
     done = out / "result.json"
     if done.is_file():
         return json.loads(done.read_text())
@@ -53,7 +54,8 @@ def run_one(job: tuple[str, int, str]) -> dict:
                  for cam in rig.names]
         iou.append([mask_iou(obs.view_mask(v), t) for v, t in enumerate(truth)])
 
-    result = track_sequence(folder, out, TrackConfig(seed=seed, views=HEADLINE), collectors=[compare])
+    result = track_sequence(folder, out, TrackConfig(**{**settings, "seed": seed, "views": HEADLINE}),
+                            collectors=[compare])
     gt_frames, truth = read_joints_csv(folder / "groundtruth.csv")
     index = {int(f): i for i, f in enumerate(gt_frames)}
     error = np.linalg.norm(result.joints3d - truth[[index[int(f)] for f in result.frames]], axis=-1)  # (F, J)
@@ -72,7 +74,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--family", action="store_true", help="every [[sequence]] of benchmarks/unseen.toml")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a TrackConfig setting other than its default (e.g. near_model=0)")
     args = parser.parse_args(argv)
+    from markerless.config import parse_assignments
+
+    settings = parse_assignments(args.set, sweep=False, option="--set")
+    tag = "".join(f"_{k}={v}" for k, v in sorted(settings.items()))
     names = list(args.sequences)
     if args.family:
         import tomllib
@@ -86,10 +94,10 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     runs = cache_root() / "real_footage" / code_hash()
-    jobs = [(str(root / n), s, str(runs / f"{n}_{s}")) for n in names for s in args.seeds]
+    jobs = [(str(root / n), s, str(runs / f"{n}_{s}{tag}"), settings) for n in names for s in args.seeds]
     with ProcessPoolExecutor(args.jobs) as pool:
         records = list(pool.map(run_one, jobs))
-    print(f"runs: {runs}\n")
+    print(f"runs: {runs}; settings: {settings or 'TrackConfig defaults'}\n")
     print("| sequence | 3D error mm (seeds " + ",".join(map(str, args.seeds)) + ") | mask IoU C1-C4 | "
           "spread vs error, Spearman |\n|---|---|---|---|")
     for n in names:

@@ -149,3 +149,21 @@ def test_keep_near_drops_a_second_person_and_remakes_the_maps() -> None:
     np.testing.assert_array_equal(kept.edges, observe_frame(person).edges)
     same = observe_frame(person)
     assert keep_near(same, regions) is same
+
+
+def test_a_camera_whose_plate_cannot_be_learnt_falls_back_on_mog_with_a_warning(tmp_path) -> None:
+    from markerless.io.sequence import SequenceWarning, SequenceWriter, open_sequence
+    from markerless.scene import learn_plates
+    from markerless.track import TrackConfig
+
+    rig = default_rig(1, (W, H))
+    rng = np.random.default_rng(3)
+    with SequenceWriter(tmp_path / "seq", rig, "short") as out:
+        images, _ = _frames(_room(rng), [(10, 20), (40, 20), (60, 20)], rng)
+        for f, image in enumerate(images):
+            out.write_frame(f, image[None])
+    seq = open_sequence(tmp_path / "seq")
+    model = load_preset("default")
+    with pytest.warns(SequenceWarning, match="only 3 frames"):
+        plates = learn_plates(seq, ["C1"], TrackConfig(), model, model.rest_state(), np.ones(model.D), tmp_path / "o")
+    assert plates == {} and 'source = "mog"' in (tmp_path / "o" / "learnt_plates" / "plates.toml").read_text()

@@ -30,6 +30,7 @@ the frame's masks.
 from __future__ import annotations
 
 import shutil
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -39,7 +40,7 @@ import numpy as np
 from markerless.body import BodyModel
 from markerless.cameras import Rig
 from markerless.config import TrackConfig, make_filter
-from markerless.io.sequence import Sequence
+from markerless.io.sequence import Sequence, SequenceWarning
 from markerless.io.toml_text import toml_value
 from markerless.likelihood import FrameScore, make_likelihood
 from markerless.observe import (
@@ -132,6 +133,13 @@ def learn_plates(sequence: Sequence, views: list[str], config: TrackConfig, mode
 
     learnt = {cam: learn_plate(images(cam), frames, params) for cam in cameras}
     plates = {cam: lp.plate for cam, lp in learnt.items() if lp.reliable}
+    for cam in sorted(set(cameras) - set(plates)):
+        changed = float(np.median(learnt[cam].changed))
+        why = (f"only {len(frames)} frames (fewer than {params.min_samples})" if len(frames) < params.min_samples
+               else f"{changed:.0%} of a frame's pixels unlike their median: not a static scene")
+        warnings.warn(f"camera {cam!r}: no plate can be learnt from its frames ({why}); MOG2 learns the background "
+                      f"as it goes instead, which misses a person in view from the start: put an empty-scene shot "
+                      f"in background/{cam}.png", SequenceWarning, stacklevel=2)
     refined: dict[str, float] = {}
     if config.background_refine and plates:
         states = _locate(sequence, views, plates, config, model, state0, delta, frames)
