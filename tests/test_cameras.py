@@ -586,7 +586,7 @@ def _cal_text(rig: Rig, units: str | None) -> str:
     return text.replace('[metadata]\nunits = "m"\n', "") if units is None else text
 
 
-def test_real_looking_rigs_are_plausible(real_recording: Path, rig: Rig, tmp_path: Path) -> None:
+def test_real_looking_rigs_are_plausible(real_static: Path, rig: Rig, tmp_path: Path) -> None:
     """The shared real recording's calibration, default rigs, a HumanEva-I camera and random rigs: no finding."""
     import warnings
 
@@ -595,7 +595,7 @@ def test_real_looking_rigs_are_plausible(real_recording: Path, rig: Rig, tmp_pat
 
     with warnings.catch_warnings():
         warnings.simplefilter("error", InputWarning)
-        real = load_calibration(real_recording / "calibration.toml")
+        real = load_calibration(real_static / "calibration.toml")
         (tmp_path / "anipose.toml").write_text(ANIPOSE_EXAMPLE)
         rigs = [real, rig, load_calibration(tmp_path / "anipose.toml"), Rig((parse_cal(CAL_TEXT, "C1", (640, 480)),)),
                 *(default_rig(n) for n in (1, 2, 4, 7)), default_rig(2, size=(64, 48))]
@@ -603,9 +603,9 @@ def test_real_looking_rigs_are_plausible(real_recording: Path, rig: Rig, tmp_pat
         assert rig_findings(r) == [], r.names
 
 
-def test_metres_without_units_are_refused_naming_the_cause(real_recording: Path, tmp_path: Path) -> None:
+def test_metres_without_units_are_refused_naming_the_cause(real_static: Path, tmp_path: Path) -> None:
     """The real rig written in metres: refused without [metadata] units, or with units = "mm"; read with "m"."""
-    real = load_calibration(real_recording / "calibration.toml")
+    real = load_calibration(real_static / "calibration.toml")
     path = tmp_path / "calibration.toml"
     path.write_text(_cal_text(real, None))
     with pytest.raises(InputError) as err:

@@ -174,15 +174,43 @@ OUTLINE_LAYOUT = SampleLayout.regular(n_edge=12, n_region=3)
 def render_silhouettes(model: BodyModel, state: np.ndarray, rig: Rig, layout: SampleLayout = OUTLINE_LAYOUT) -> np.ndarray:
     """The model's silhouette in every view: filled projected cones.
 
-    state (D,) -> masks (V, H, W) bool, every view at the size of the first camera.
-    Parts behind a camera are left out.
+    state (D,) -> masks (V, H, W) bool, each view drawn at its camera's own size
+    ``rig.sizes[v]`` in the corner ``[v, :H_v, :W_v]`` of arrays of the largest
+    height H and width W (False beyond it), as :class:`markerless.observe.Observation`
+    holds the observed masks. Parts behind a camera are left out.
     """
     proj = project_parts(model, np.asarray(state, float)[None], rig, layout)
     polys = outline_polygons(proj)[:, 0]  # (V, K, P, 2)
-    W, H = rig.sizes[0]
+    sizes = np.asarray(rig.sizes, dtype=np.int64)  # (V, 2) width, height
+    W, H = sizes.max(axis=0)
     masks = np.zeros((len(rig), H, W), np.uint8)
-    for v in range(len(rig)):
+    for v, (w, h) in enumerate(sizes.tolist()):
+        own = np.zeros((h, w), np.uint8)
         for k in np.flatnonzero(proj.depth[v, 0] > 0):  # one convex polygon per part
             pts = np.round(polys[v, k] * 16).astype(np.int32)
-            cv2.fillConvexPoly(masks[v], pts, 1, lineType=cv2.LINE_8, shift=4)
+            cv2.fillConvexPoly(own, pts, 1, lineType=cv2.LINE_8, shift=4)
+        masks[v, :h, :w] = own
     return masks.astype(bool)
+
+
+def model_regions(model: BodyModel, state: np.ndarray, rig: Rig, margin: float,
+                  layout: SampleLayout = OUTLINE_LAYOUT) -> np.ndarray:
+    """Where the person can be, near the model in pose ``state``: its silhouettes, dilated.
+
+    state (D,) -> (V, H, W) bool as :func:`render_silhouettes`, each view's silhouette
+    grown by ``margin`` times its own height in pixels (at least 1 pixel; a view
+    without silhouette stays empty). The observation stage keeps only the foreground
+    near it (:func:`markerless.observe.keep_near`), so that another person or a
+    moving object elsewhere in a view does not pull the track.
+    """
+    masks = render_silhouettes(model, state, rig, layout)
+    _, H, W = masks.shape
+    for v, mask in enumerate(masks):  # V views, one dilation each, on the silhouette's box grown by r
+        x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
+        if h == 0:
+            continue
+        r = max(1, int(np.ceil(margin * h)))
+        box = slice(max(y - r, 0), min(y + h + r, H)), slice(max(x - r, 0), min(x + w + r, W))
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        mask[box] = cv2.dilate(np.ascontiguousarray(mask[box]).view(np.uint8), disc) > 0
+    return masks
