@@ -169,15 +169,15 @@ def test_tracking_into_a_folder_that_holds_a_run(seq, tmp_path):
     result = _run("track", seq, "--out", out, *SMALL, "--seed", "1")
     assert result.exit_code == 2
     assert (f"error: {out}, field '--out': already holds a run (joints3d.csv, angles.csv, track.npz, motion.bvh, "
-            "run.toml, init_joints.csv, metrics.json, overlay); pass --overwrite to replace it, or --resume to continue an "
+            "run.toml, first_pose.csv, joint_spread.csv, metrics.json, overlay); pass --overwrite to replace it, or --resume to continue an "
             "interrupted one") in _words(result)
     assert (out / "joints3d.csv").read_bytes() == first and (out / "metrics.json").exists()
     result = _run("track", seq, "--out", out, *SMALL, "--resume")
     assert result.exit_code == 2 and "holds a finished run, with no checkpoint to resume from" in _words(result)
     result = _run("track", seq, "--out", out, *SMALL, "--overwrite")
     assert result.exit_code == 0, result.output
-    assert sorted(p.name for p in out.iterdir()) == ["angles.csv", "init_joints.csv", "joints3d.csv", "motion.bvh",
-                                                     "notes.txt", "run.toml", "track.npz"]
+    assert sorted(p.name for p in out.iterdir()) == ["angles.csv", "first_pose.csv", "joint_spread.csv", "joints3d.csv",
+                                                     "motion.bvh", "notes.txt", "run.toml", "track.npz"]
     assert (out / "joints3d.csv").read_bytes() == first
 
     # --resume: a run killed after its first frame's checkpoint continues to the same outputs

@@ -507,18 +507,18 @@ def test_limb_search_finds_lost_arms_and_moves_nothing_else():
                limb_search=0.4)
     assert flt.settings.search_draws == 100 and flt.settings.n_search == 200  # 0.4 · 500 over 2 limbs
     l_folded = float(score(folded[None]).total[0])
-    x, lx = flt._search_limbs(score, folded, l_folded, np.random.default_rng(2))
+    x, lx = flt._search_limbs(score, folded, l_folded, np.random.default_rng(2), [])
     _, arm_dofs = limb_masks(DEFAULT, ("l_uarm", "r_uarm"))
     assert not (x != folded)[~arm_dofs.any(axis=0)].any()  # only the arms' rotations move
     assert (x != folded)[arm_dofs[0]].all() and (x != folded)[arm_dofs[1]].all()  # both arms were replaced
     assert lx == float(score(x[None]).total[0]) > l_folded + 1.0  # its log-likelihood, and far better
     assert (_wrist_errors(x[None], truth) < _wrist_errors(folded[None], truth)).all()  # both wrists nearer
     assert ((x >= DEFAULT.lower) & (x <= DEFAULT.upper)).all()
-    held, _ = flt._search_limbs(score, truth, float(score(truth[None]).total[0]), np.random.default_rng(2))
+    held, _ = flt._search_limbs(score, truth, float(score(truth[None]).total[0]), np.random.default_rng(2), [])
     assert np.array_equal(held, truth)  # no draw beats the true arms: the estimate is kept
     strict = make("hpf", DEFAULT, load_default_delta(), aggregation="greedy", search_limbs=("l_uarm", "r_uarm"),
                   limb_search=0.4, search_margin=lx - l_folded + 1.0)
-    kept, _ = strict._search_limbs(score, folded, l_folded, np.random.default_rng(2))
+    kept, _ = strict._search_limbs(score, folded, l_folded, np.random.default_rng(2), [])
     assert np.array_equal(kept, folded)  # the same draws, none of them a margin better: kept
 
 

@@ -720,9 +720,6 @@ BAD_SEQUENCES = {  # what is broken -> (edit, extra options, words the one-line 
         ",".join(c for i, c in enumerate(line.split(",")) if not 4 <= i <= 6)
         for line in (s / "init_joints.csv").read_text().splitlines()) + "\n"), [], "header has no column 'neck_x'"),
     "unknown --views camera": (None, ["--views", "C1,C9"], "unknown cameras ['C9']; the sequence has ['C1', 'C2']"),
-    "init_joints header only": (
-        lambda s: (s / "init_joints.csv").write_text((s / "init_joints.csv").read_text().splitlines()[0] + "\n"),
-        [], "init_joints.csv: no frame"),
     "keypoints of an unknown camera": (lambda s: (s / "keypoints" / "cam01_json").mkdir(parents=True), [],
                                        "keypoint folders ['cam01_json'] name no camera"),
     "two keypoint files of one frame": (

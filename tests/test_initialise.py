@@ -179,9 +179,9 @@ def test_track_without_init_joints_finds_the_first_pose(seq, tmp_path):
     with np.load(out / "track.npz") as npz:
         assert str(npz["init_source"]) == "search" and int(npz["init_frame"]) == 0
         assert 0 < float(npz["init_confidence"]) <= 1
-    frames, joints = read_joints_csv(out / "init_joints.csv")
+    frames, joints = read_joints_csv(out / "first_pose.csv")
     assert frames.tolist() == [0] and np.isfinite(joints).all()
-    _, conf = read_csv_table(out / "init_joints.csv", ["confidence"])
+    _, conf = read_csv_table(out / "first_pose.csv", ["confidence"])
     assert conf[0, 0] == pytest.approx(float(np.load(out / "track.npz")["init_confidence"]))
     _, truth = read_joints_csv(folder / "groundtruth.csv")
     assert np.linalg.norm(result.joints3d - truth[:6], axis=2).mean() < 150.0  # a walker found, not a lost one

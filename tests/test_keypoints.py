@@ -448,20 +448,12 @@ def test_distractor_person():
     assert person[0] == -1 and np.isnan(chosen_uv[0]).all()
 
 
-def _real_recording() -> Path:
-    for parent in Path(__file__).resolve().parents:
-        folder = parent / "shared" / "data" / "real" / "pose2sim-static"
-        if folder.is_dir():
-            return folder
-    pytest.skip("../shared/data/real/pose2sim-static not found")
-
-
-def test_real_hand_annotations_match_the_peer():
+def test_real_hand_annotations_match_the_peer(real_static: Path):
     """The real recording's hand-placed 2D joints (frame 0, four views) triangulate to the
     peer's joints, which were made from them by DLT and least squares over all views. Its
     calibration disagrees between views by 20-50 px (its README), so the inlier threshold
     is raised to 3 % of the diagonal (66 px); at the default 2 % three joints lose a view."""
-    root = _real_recording()
+    root = real_static
     seq = open_sequence(root)
     annotations = json.loads((root / "annotations" / "frame0_joints_2d.json").read_text())
     names = list(annotations)

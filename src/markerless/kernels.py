@@ -25,10 +25,10 @@ from markerless.body.model import BodyModel
 from markerless.cameras import Rig
 
 # The kernels run with fastmath (markerless.body.kernels.FASTMATH), which lets LLVM
-# contract, reassociate and vectorise (1.5x on the likelihood). It also assumes that
-# no value is NaN or infinite, so the kernels never make one: a point at depth 0 maps
-# to a pixel outside the image instead of to infinity, the coverage pixels come with
-# a count instead of NaN padding, and "no part" is BIG.
+# contract multiply-adds and use fast reciprocals (never reassociate: see there).
+# It also assumes that no value is NaN or infinite, so the kernels never make one:
+# a point at depth 0 maps to a pixel outside the image instead of to infinity, the
+# coverage pixels come with a count instead of NaN padding, and "no part" is BIG.
 BIG = 1e30
 """Stands for "infinitely far" inside the kernels."""
 
@@ -92,6 +92,9 @@ def _bilinear(padded, view, u, v):
 
     padded (V, H + 2, W + 2): the map of each view inside a border of zeros
     (``observe.Observation.padded_maps``), so that every clamped lookup is in bounds.
+    Views of different image sizes share the largest H and W; beyond a view's own
+    image its map holds zeros, so a sample there reads 0, as outside its own border,
+    and H and W need not be the view's own.
     """
     H, W = padded.shape[1] - 2, padded.shape[2] - 2
     u = min(max(u + 1.0, 0.0), W + 1.0)

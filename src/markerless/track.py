@@ -33,6 +33,7 @@ import numpy as np
 from markerless.body import BodyModel, joint_positions, load_preset
 from markerless.body.fit import fit_subject
 from markerless.config import TrackConfig, make_filter
+from markerless.confidence import joint_spread
 from markerless.dynamics import load_delta
 from markerless.errors import InputError
 from markerless.export import write_model_bvh
@@ -46,6 +47,7 @@ from markerless.observe import iter_observations, prefetch
 from markerless.initialise import prior_states
 from markerless.recovery import LostDetector, joints_off_silhouettes, recover
 from markerless.shape import fit_radii
+from markerless.scene import learn_plates, near_model, read_plates
 
 
 @dataclass
@@ -60,6 +62,7 @@ class TrackResult:
     seconds: np.ndarray  # (F,) filter time per frame
     empty_views: np.ndarray  # (F,) views with no foreground: > 0 marks a low-confidence frame
     damaged_images: np.ndarray  # (F, V) bool: the view's image was unreadable (or wrongly sized); its mask was used
+    joint_spread_mm: np.ndarray  # (F, J) per-joint spread of the scored states (markerless.confidence)
     off_silhouettes: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (F,) joints off the foreground
     lost: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (F,) the track was lost there
     recovered: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (F,) ... and found again
@@ -93,13 +96,15 @@ SHAPE_STREAM = 2
 
 
 def body_shape(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, model: BodyModel,
-               state0: np.ndarray, delta: np.ndarray) -> tuple[BodyModel, np.ndarray]:
+               state0: np.ndarray, delta: np.ndarray,
+               plates: dict[str, np.ndarray] | None = None) -> tuple[BodyModel, np.ndarray]:
     """The subject with the radii of ``config.shape`` (an earlier run) or fitted over ``config.shape_frames``.
 
     The fit tracks the first frames with ``model`` (its own generator, so the run
     itself draws as it would without), then :func:`markerless.shape.fit_radii`
     finds per-part factors on the radii from those estimates. Returns the model
-    and the factors ``(K,)`` (ones when neither is asked for).
+    and the factors ``(K,)`` (ones when neither is asked for). ``plates``: the
+    learnt background plates of the run (:func:`markerless.scene.learn_plates`).
     """
     if config.shape:
         earlier = Path(config.shape) / "track.npz"
@@ -121,7 +126,7 @@ def body_shape(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, 
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     stop = min(config.start + config.shape_frames, sequence.n_frames)
     frames = [(obs, flt.step(FrameScore(likelihood, obs)).estimate)
-              for _, obs in iter_observations(sequence, config.observe_params, views, config.start, stop)]
+              for _, obs in iter_observations(sequence, config.observe_params, views, config.start, stop, plates)]
 
     def total(m: BodyModel) -> float:
         lik = make_likelihood(config.likelihood, m, rig, config.likelihood_settings, config.device)
@@ -150,26 +155,36 @@ def angles_row(model: BodyModel, frame: int, state: np.ndarray) -> list:
 
 
 class _Recorder:
-    """The per-frame results of a run so far, as lists that become ``track.npz`` arrays."""
+    """The per-frame results of a run so far, as lists that become ``track.npz`` arrays.
+
+    Each frame's joint spread (:func:`markerless.confidence.joint_spread`) is computed
+    here from the states the filter scored (``scored(step)``), and the clouds are let go.
+    """
 
     KEYS = ("frames", "states", "log_likelihood", "n_evaluations", "seconds", "empty_views", "damaged_images",
-            "off_silhouettes", "lost", "recovered")
+            "joint_spread_mm", "off_silhouettes", "lost", "recovered")
 
-    def __init__(self, model: BodyModel, n_views: int) -> None:
-        self.model = model
-        self.n_views = n_views
+    def __init__(self, model: BodyModel, n_views: int, scored: Callable) -> None:
+        self.model, self.n_views, self.scored = model, n_views, scored
         self.lists: dict[str, list] = {k: [] for k in self.KEYS}
         self.diags: dict[str, list] = {}
 
     def __len__(self) -> int:
         return len(self.lists["frames"])
 
+    def spread(self, step) -> np.ndarray:
+        """``(J,)`` mm: the step's joint spread, from the states ``scored(step)`` returns."""
+        states, ll = self.scored(step)
+        centre = joint_positions(self.model, step.estimate[None])[0]
+        return joint_spread(joint_positions(self.model, states), ll, centre)
+
     def append(self, f: int, step, seconds: float, empty_views: int, damaged: np.ndarray,
                track: tuple[float, bool, bool]) -> None:
         """One frame: its step, filter time, empty views, damaged images (V,) and (joints off the
         silhouettes, lost, recovered) of :class:`_Recovery`."""
-        for key, value in zip(self.KEYS, (f, step.estimate, step.log_likelihood, step.n_evaluations, seconds,
-                                          empty_views, damaged, *track)):
+        values = (f, step.estimate, step.log_likelihood, step.n_evaluations, seconds, empty_views, damaged,
+                  self.spread(step), *track)
+        for key, value in zip(self.KEYS, values):
             self.lists[key].append(value)
         for k, v in step.diagnostics.items():
             if np.size(v) <= self.model.D:  # scalars and states; particle clouds are not kept
@@ -188,6 +203,7 @@ class _Recorder:
             seconds=np.array(rows["seconds"], dtype=np.float64),
             empty_views=np.array(rows["empty_views"], dtype=np.int64),
             damaged_images=np.array(rows["damaged_images"], dtype=bool).reshape(F, self.n_views),
+            joint_spread_mm=np.array(rows["joint_spread_mm"], dtype=np.float64).reshape(F, len(JOINT_NAMES)),
             off_silhouettes=np.array(rows["off_silhouettes"], dtype=np.float64),
             lost=np.array(rows["lost"], dtype=bool), recovered=np.array(rows["recovered"], dtype=bool),
             diagnostics={k: np.array(v[since:]) for k, v in self.diags.items()},
@@ -198,9 +214,9 @@ class _Recorder:
         r = self.result(since)
         return dict(frames=r.frames, states=r.states, joints3d=r.joints3d, log_likelihood=r.log_likelihood,
                     n_evaluations=r.n_evaluations, seconds=r.seconds, empty_views=r.empty_views,
-                    damaged_images=r.damaged_images, off_silhouettes=r.off_silhouettes, lost=r.lost,
-                    recovered=r.recovered, dof_names=np.array(self.model.dof_names),
-                    joint_names=np.array(JOINT_NAMES),
+                    damaged_images=r.damaged_images, joint_spread_mm=r.joint_spread_mm,
+                    off_silhouettes=r.off_silhouettes, lost=r.lost, recovered=r.recovered,
+                    dof_names=np.array(self.model.dof_names), joint_names=np.array(JOINT_NAMES),
                     **{f"diag_{k}": v for k, v in r.diagnostics.items()})
 
     def restore(self, chunks: list[dict[str, np.ndarray]]) -> None:
@@ -383,24 +399,25 @@ def track_sequence(
         if pose.source == "keypoints":
             say(f"{where}: the first pose is triangulated from keypoints/ (mean confidence {pose.confidence:.2f})")
         else:
-            doubt = "; the heading is ambiguous, check OUT/init_joints.csv" if pose.ambiguous else ""
+            doubt = "; the heading is ambiguous, check OUT/first_pose.csv" if pose.ambiguous else ""
             say(f"{where}: found the first pose from the images (markerless init), silhouette agreement "
                 f"{pose.confidence:.2f}{doubt}")
     model, state0, residuals = initial_subject(load_preset(config.body), pose.joints)
     delta = load_delta(model, config.delta_file or None) * config.delta_scale
-    model, radius_factor = body_shape(sequence, tuple(views), config, model, state0, delta)
+    resuming = _prepare_output(out, resume, overwrite)
+    plates = read_plates(out) if resuming else learn_plates(sequence, list(views), config, model, state0, delta, out)
+    model, radius_factor = body_shape(sequence, tuple(views), config, model, state0, delta, plates)
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     flt = make_filter(config, model, delta, n_views=len(views))
-    recorder = _Recorder(model, len(views))
+    recorder = _Recorder(model, len(views), flt.scored)
     extra = dict(init_residuals_mm=residuals, init_frame=np.array(pose.frame), init_source=np.array(pose.source),
                  init_confidence=np.array(pose.confidence), init_ambiguous=np.array(pose.ambiguous),
-                 delta=delta, views=np.array(views), fps=np.array(float(sequence.fps)),
+                 initial_state=state0, delta=delta, views=np.array(views), fps=np.array(float(sequence.fps)),
                  likelihood_backend=np.array(likelihood.backend), shape_radius_factor=radius_factor,
                  **subject_arrays(model, config.body))
 
-    resuming = _prepare_output(out, resume, overwrite)
     fitted = np.where(np.isnan(pose.joints), joint_positions(model, state0[None])[0], pose.joints)
-    write_init(out / "init_joints.csv", replace(pose, joints=fitted))  # what the run started from
+    write_init(out / "first_pose.csv", replace(pose, joints=fitted))  # what the run started from
     recovery = _Recovery(config, model, rig, state0)
     if resuming:
         rng = _resume(out, config, recorder, flt, recovery)
@@ -412,18 +429,25 @@ def track_sequence(
     stop = sequence.n_frames if config.stop is None else min(config.stop, sequence.n_frames)
     if started is not None:
         started(config.start + done, stop)
-    with JointsCsvWriter(out / "joints3d.csv", keep_rows=done if done else None) as jcsv, \
-            CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names], keep_rows=done if done else None) as acsv:
-        observations = iter_observations(sequence, config.observe_params, views, config.start + done, stop)
+    keep = done if done else None
+    with JointsCsvWriter(out / "joints3d.csv", keep_rows=keep) as jcsv, \
+            CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names], keep_rows=keep) as acsv, \
+            CsvRowWriter(out / "joint_spread.csv", ["frame", *JOINT_NAMES], keep_rows=keep,
+                         allow_nonfinite=True) as scsv:  # NaN: no state with a finite likelihood
+        observations = iter_observations(sequence, config.observe_params, views, config.start + done, stop, plates)
+        previous = np.asarray(recorder.lists["states"][-1]) if done else state0
         for f, obs in prefetch(observations):  # the next frame is read while this one is tracked
+            obs = near_model(obs, model, previous, rig, config)  # drop foreground far from the body
             empty = int((~obs.masks.any(axis=(1, 2))).sum())  # views where the person is not seen
             t0 = time.perf_counter()
             score = FrameScore(likelihood, obs)
             step, tracked = recovery.after_step(f, flt.step(score), obs, score, flt, rng)
             dt = time.perf_counter() - t0
             recorder.append(f, step, dt, empty, np.array([(v, f) in sequence.damaged for v in views]), tracked)
+            previous = step.estimate
             jcsv.write(f, joint_positions(model, step.estimate[None])[0])
             acsv.write_row(angles_row(model, f, step.estimate))
+            scsv.write_row([f, *np.round(recorder.lists["joint_spread_mm"][-1], 3).tolist()])
             if len(recorder) % config.checkpoint_every == 0:
                 _write_checkpoint(out, recorder, flt, rng, since=saved, recover_rng=recovery.rng)
                 saved = len(recorder)

@@ -69,6 +69,19 @@ class TrackedRun:
         return len(self.frames)
 
     @property
+    def joint_spread(self) -> np.ndarray | None:
+        """``(F, J)`` mm: the per-joint spread of each frame (``joint_spread_mm``), or None for a run
+        made before it was recorded (:mod:`markerless.confidence`)."""
+        spread = self.arrays.get("joint_spread_mm")
+        if spread is None:
+            return None
+        spread = np.asarray(spread, float)
+        if spread.shape != (self.n_frames, len(JOINT_NAMES)):
+            raise InputError(f"expected shape ({self.n_frames}, {len(JOINT_NAMES)}), got {spread.shape}",
+                             path=self.root / "track.npz", field="joint_spread_mm")
+        return spread
+
+    @property
     def config(self) -> dict:
         """The ``[config]`` table of ``run.toml`` (empty when absent)."""
         return dict(self.settings.get("config", {}))
@@ -82,9 +95,10 @@ class TrackedRun:
 
 _REQUIRED = ("frames", "states", "joints3d")
 
-RUN_FILES: tuple[str, ...] = ("joints3d.csv", "angles.csv", "track.npz", "motion.bvh", "run.toml", "init_joints.csv",
-                              "checkpoint", "metrics.json", "report.html", "overlay")
-"""Everything markerless writes into a run folder: ``track``'s outputs and its ``checkpoint/``, then what
+RUN_FILES: tuple[str, ...] = ("joints3d.csv", "angles.csv", "track.npz", "motion.bvh", "run.toml", "first_pose.csv",
+                              "joint_spread.csv", "learnt_plates", "checkpoint", "metrics.json", "report.html", "overlay")
+"""Everything markerless writes into a run folder: ``track``'s outputs (``learnt_plates/`` for cameras with
+neither masks nor a plate) and its ``checkpoint/``, then what
 ``evaluate`` (``metrics.json``), ``report`` (``report.html``) and ``report --videos`` (``overlay/``) add.
 A new run into the folder replaces exactly these (``track --overwrite``, ``smooth --overwrite``); other files
 stay."""
