@@ -158,7 +158,8 @@ def cache_root() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "markerless"
 
 
-CODE_PATHS = ("track.py", "config.py", "scene.py", "confidence.py", "schema.py", "scoring.py", "filters",
+CODE_PATHS = ("track.py", "config.py", "scene.py", "confidence.py", "first_pose.py", "initialise.py", "shape.py",
+              "recovery.py", "triangulate.py", "schema.py", "scoring.py", "filters",
               "likelihood.py", "kernels.py", "dynamics.py", "observe", "foreground_kernels.py", "outline.py", "body",
               "cameras.py", "evaluate.py", "metrics.py", "io", "data", "presets")
 """Package files whose source is hashed into every run's key (what tracking and scoring depend on)."""

@@ -218,7 +218,7 @@ def jump(tmp_path_factory) -> Path:
 
 def test_a_track_knocked_off_its_person_finds_him_again(jump, tmp_path):
     _, truth = read_joints_csv(jump / "groundtruth.csv")
-    settings = dict(coarse=100, fine=150)
+    settings = dict(coarse=100, fine=150, shape_frames=0)  # the radii as the subject fit scales them
     lost = track_sequence(jump, tmp_path / "off", TrackConfig(**settings, recover=False))
     found = track_sequence(jump, tmp_path / "on", TrackConfig(**settings))
     after = slice(25, 50)  # from 5 frames after the jump
@@ -230,7 +230,7 @@ def test_a_track_knocked_off_its_person_finds_him_again(jump, tmp_path):
 
 
 def test_a_resumed_run_with_a_recovery_is_the_uninterrupted_one(jump, tmp_path):
-    config = TrackConfig(coarse=60, fine=80, checkpoint_every=10)
+    config = TrackConfig(coarse=60, fine=80, checkpoint_every=10)  # with the shape fit: it is redone on resume
     whole = track_sequence(jump, tmp_path / "whole", config)
     assert whole.recovered.any()
     import markerless.track as track_module

@@ -166,9 +166,9 @@ class TrackConfig:
     recover: bool = setting(True, "Notice a lost track (its log-likelihood far below its running level, or its "
                             "joints off the silhouettes) and search the frame for the person again "
                             "(markerless.recovery).", cli="--recover/--no-recover", before=False)
-    shape_frames: int = setting(0, "Frames tracked first to fit the body's radii to the silhouettes, before the run "
+    shape_frames: int = setting(10, "Frames tracked first to fit the body's radii to the silhouettes, before the run "
                                 "(markerless.shape; 0: the radii scale with the body's size).", NON_NEGATIVE,
-                                cli="--shape-frames")
+                                cli="--shape-frames", before=0)
     shape: str = setting("", "An earlier run's folder whose body radii this run takes (instead of fitting its own).",
                          cli="--shape")
 

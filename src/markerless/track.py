@@ -125,8 +125,11 @@ def body_shape(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, 
     flt.initialise(state0, np.random.default_rng([config.seed, SHAPE_STREAM]))
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     stop = min(config.start + config.shape_frames, sequence.n_frames)
-    frames = [(obs, flt.step(FrameScore(likelihood, obs)).estimate)
-              for _, obs in iter_observations(sequence, config.observe_params, views, config.start, stop, plates)]
+    frames, previous = [], state0
+    for _, obs in iter_observations(sequence, config.observe_params, views, config.start, stop, plates):
+        obs = near_model(obs, model, previous, rig, config)  # as the run sees it: foreground near the body
+        previous = flt.step(FrameScore(likelihood, obs)).estimate
+        frames.append((obs, previous))
 
     def total(m: BodyModel) -> float:
         lik = make_likelihood(config.likelihood, m, rig, config.likelihood_settings, config.device)
