@@ -136,6 +136,26 @@ def test_report_without_sequence_or_metrics(tmp_path):
     assert ">4<" in text  # frames, from track.npz
 
 
+def test_report_names_the_first_pose_and_the_frames_where_the_track_was_lost(tmp_path):
+    """Issue 22: a run that found its first pose from the images and lost its person at frames 2 and 3
+    says so in the summary and lists those frames, recovered or not, under Confidence."""
+    out, seq = make_run(tmp_path, n_frames=5, metrics=False)
+    with np.load(out / "track.npz") as npz:
+        arrays = dict(npz)
+    np.savez(out / "track.npz", **arrays, init_source=np.array("search"), init_confidence=np.array(0.81),
+             init_ambiguous=np.array(True), off_silhouettes=np.array([0.0, 0.0, 0.6, 0.2, 0.0]),
+             lost=np.array([False, False, True, True, False]), recovered=np.array([False, False, False, True, False]))
+    text = write_report(out, seq, video_width=160).read_text(encoding="utf-8")
+    assert "found from the images, silhouette agreement 0.81; the heading is ambiguous" in text
+    assert "<th>Frames lost / recovered</th><td>2 / 1</td>" in text
+    assert "Frames where the track was lost" in text
+    assert "<tr><td>2</td><td>60%</td><td>no</td></tr><tr><td>3</td><td>20%</td><td>yes</td></tr>" in text
+
+
+def test_report_of_a_run_that_lost_nothing_has_no_lost_table(evil_report):
+    assert "Frames where the track was lost" not in evil_report.read_text(encoding="utf-8")
+
+
 def test_report_computes_the_error_from_ground_truth_without_metrics(tmp_path):
     out, seq = make_run(tmp_path, n_frames=4, metrics=False)
     data = _data(write_report(out, seq, video_width=160).read_text(encoding="utf-8"))

@@ -24,7 +24,8 @@ and media, so the page cannot reach out even by mistake. It shows, top to bottom
 5. **Confidence** — without ground truth: the per-joint spread of the states the
    filter scored (``track.npz``'s ``joint_spread_mm``, :mod:`markerless.confidence`)
    per frame, its mean and largest over the joints as line plots, and tables of the
-   least trusted joints and frames.
+   least trusted joints and frames, and the frames where the track was lost and
+   whether the search found the person again (:mod:`markerless.recovery`).
 6. **Per joint** and **settings** — the per-joint error, the 2D error per
    camera, and every setting of ``run.toml``.
 
@@ -196,6 +197,36 @@ def confidence_tables(run: TrackedRun, n_frames: int = 10) -> tuple[list[list[st
     return joints, frames
 
 
+def lost_rows(run: TrackedRun) -> list[list[str]]:
+    """Rows ``[frame, joints off the silhouettes, recovered]`` of the frames the run counted as lost.
+
+    From ``track.npz``'s ``lost``, ``recovered`` and ``off_silhouettes`` (:mod:`markerless.recovery`);
+    empty for a run that lost nothing or was tracked before they were recorded.
+    """
+    lost = run.arrays.get("lost")
+    if lost is None or len(lost) != run.n_frames:
+        return []
+    recovered = run.arrays.get("recovered", np.zeros_like(lost))
+    off = run.arrays.get("off_silhouettes", np.full(len(lost), np.nan))
+    return [[str(int(run.frames[i])), f"{off[i]:.0%}", "yes" if recovered[i] else "no"]
+            for i in np.flatnonzero(lost)]
+
+
+def _first_pose_row(run: TrackedRun) -> tuple[str, str] | None:
+    """The summary row of where the run's first pose came from (None for a run tracked before it was recorded)."""
+    source = run.arrays.get("init_source")
+    if source is None:
+        return None
+    source = str(source)
+    said = {"file": "init_joints.csv", "keypoints": "2D keypoints, triangulated", "search": "found from the images"}
+    text = said.get(source, source)
+    if source != "file" and "init_confidence" in run.arrays:
+        text += f", silhouette agreement {float(run.arrays['init_confidence']):.2f}"
+    if bool(run.arrays.get("init_ambiguous", False)):
+        text += "; the heading is ambiguous"
+    return ("First pose", text)
+
+
 def _grid(head: list[str], rows: list[list[str]]) -> str:
     """A table of several columns, every cell escaped."""
     out = ['<table class="grid"><thead><tr>', *(f"<th>{_esc(h)}</th>" for h in head), "</tr></thead><tbody>"]
@@ -240,6 +271,9 @@ def _summary_rows(run: TrackedRun, data: dict) -> list[tuple[str, str]]:
         ("Likelihood evaluations / frame", fmt(m.get("evaluations_per_frame", mean(run.n_evaluations)), ".0f")),
         ("Filter time / frame", fmt(spf, ".4f", " s")),
         ("Frames / second", fmt(None if not _number(spf) else 1.0 / spf, ".2f")),
+        *([first] if (first := _first_pose_row(run)) else []),
+        *([("Frames lost / recovered", f"{int(np.sum(run.arrays['lost']))} / "
+            f"{int(np.sum(run.arrays.get('recovered', 0)))}")] if "lost" in run.arrays else []),
     ]
 
 
@@ -333,6 +367,14 @@ def render_report(run: TrackedRun, data: dict, title: str, sequence_label: str) 
         + _grid(["joint", "mean spread", "largest", "at frame"], least_joints)
         + "<h3>Least trusted frames</h3>" + _grid(["frame", "mean spread", "worst joint", "its spread"], least_frames)
         if least_joints else '<p class="note">No joint spread in this run (tracked before it was recorded).</p>')
+    lost = lost_rows(run)
+    if lost:
+        confidence += (
+            "<h3>Frames where the track was lost</h3>"
+            '<p class="note">The likelihood fell far below its level, or the joints left the silhouettes '
+            "(<code>track.npz</code> <code>lost</code>); the search for the person ran again there, and its pose "
+            "replaced the estimate where it scored higher (<code>recovered</code>).</p>"
+            + _grid(["frame", "joints off the silhouettes", "recovered"], lost))
     values = {
         "@TITLE@": _esc(title),
         "@CONFIDENCE@": confidence,
