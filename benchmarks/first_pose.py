@@ -1,0 +1,136 @@
+"""Issue 22 on the unseen family: the first pose found from the images, and a track started from it.
+
+    python benchmarks/first_pose.py --family              # every sequence of benchmarks/unseen.toml, seed 0
+    python benchmarks/first_pose.py u_walk_a u_boxing --seeds 0 1 --frames 60
+    python benchmarks/first_pose.py 16_27 02_03 111_37 --root "$MARKERLESS_CACHE/sequences" --frames 0  # tuning set
+
+Per sequence (a folder of ``$MARKERLESS_CACHE/unseen``, rendered by ``make_unseen.py``,
+or of ``--root``, e.g. the tuning set that ``make_sequences.py`` renders) and seed, on its four headline views C1-C4 with ``TrackConfig``'s defaults:
+
+1. ``find_first_pose`` at frame 0, as ``markerless init`` runs it: its mean joint
+   error against ``groundtruth.csv`` at frame 0, its silhouette agreement and whether
+   it called the heading ambiguous;
+2. the first ``--frames`` frames tracked twice, as ``markerless track`` would: from the
+   true ``init_joints.csv``, and without it (a copy of the folder, linked, with no
+   ``init_joints.csv``), so that the run finds its own first pose; the mean 3D error of
+   each over the last 20 of those frames (``--frames 0``: the first pose alone).
+
+Issue 22's targets: the first pose within 50 mm on at least 90 % of the sequences, and
+the run without an init file within 10 mm of the run given the true one. Runs are cached
+in ``$MARKERLESS_CACHE/first_pose/<code hash>/`` (reused when complete); two at a time,
+one numba thread each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one run per core
+
+import numpy as np  # noqa: E402
+
+from make_sequences import cache_root, code_hash  # noqa: E402
+
+HEADLINE = ("C1", "C2", "C3", "C4")
+TAIL = 20
+"""Frames at the end of each tracked window whose error is compared."""
+
+
+def _without_init(folder: Path, into: Path) -> Path:
+    """``folder`` as a folder of links, less its ``init_joints.csv``: a user's recording."""
+    into.mkdir(parents=True, exist_ok=True)
+    for entry in folder.iterdir():
+        if entry.name != "init_joints.csv" and not (into / entry.name).exists():
+            (into / entry.name).symlink_to(entry.resolve())
+    return into
+
+
+def run_one(job: tuple[str, int, str, int]) -> dict:
+    """The first pose and the two tracks of one (sequence, seed), as JSON data."""
+    from markerless.first_pose import find_first_pose, search_seed
+    from markerless.io.joints_csv import read_joints_csv
+    from markerless.io.sequence import open_sequence
+    from markerless.track import TrackConfig, track_sequence
+
+    folder, seed, out, n_frames = Path(job[0]), job[1], Path(job[2]), job[3]
+    done = out / "result.json"
+    if done.is_file():
+        return json.loads(done.read_text())
+    gt_frames, truth = read_joints_csv(folder / "groundtruth.csv")
+    index = {int(f): i for i, f in enumerate(gt_frames)}
+    config = TrackConfig(seed=seed, views=HEADLINE, stop=n_frames or None)
+    pose, _, _ = find_first_pose(open_sequence(folder), 0, HEADLINE, config, search_seed(seed))
+    init_error = float(np.linalg.norm(pose.joints - truth[index[0]], axis=-1).mean())
+
+    def tail_error(run) -> float:
+        err = np.linalg.norm(run.joints3d - truth[[index[int(f)] for f in run.frames]], axis=-1).mean(axis=1)
+        return float(err[-TAIL:].mean())
+
+    record = {"sequence": folder.name, "seed": seed, "init_error_mm": init_error,
+              "agreement": float(pose.confidence), "ambiguous": bool(pose.ambiguous),
+              "given_mm": float("nan"), "found_mm": float("nan")}
+    if n_frames:
+        record["given_mm"] = tail_error(track_sequence(folder, out / "given", config, overwrite=True))
+        with tempfile.TemporaryDirectory(prefix="markerless-first-pose-") as tmp:
+            record["found_mm"] = tail_error(track_sequence(_without_init(folder, Path(tmp) / folder.name),
+                                                           out / "found", config, overwrite=True))
+    out.mkdir(parents=True, exist_ok=True)
+    done.write_text(json.dumps(record))
+    return record
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sequences", nargs="*", help="folder names under --root")
+    parser.add_argument("--root", type=Path, default=None, help="folder of the sequences (default: "
+                        "$MARKERLESS_CACHE/unseen)")
+    parser.add_argument("--family", action="store_true", help="every [[sequence]] of benchmarks/unseen.toml")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--frames", type=int, default=60, help="frames tracked from each start (default 60)")
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args(argv)
+    names = list(args.sequences)
+    if args.family:
+        import tomllib
+
+        recipes = tomllib.loads((Path(__file__).with_name("unseen.toml")).read_text())
+        names += [t["name"] for t in recipes["sequence"] if t["name"] not in names]
+    root = args.root or cache_root() / "unseen"
+    missing = [n for n in names if not (root / n / "groundtruth.csv").is_file()]
+    if missing or not names:
+        print(f"not rendered under {root}: {missing or 'no sequence named'} (benchmarks/make_unseen.py)",
+              file=sys.stderr)
+        return 2
+    runs = cache_root() / "first_pose" / code_hash()
+    tag = hashlib.sha1(str(root.resolve()).encode()).hexdigest()[:8]  # runs of another root are others
+    jobs = [(str(root / n), s, str(runs / f"{n}_{s}_{args.frames}_{tag}"), args.frames)
+            for n in names for s in args.seeds]
+    with ProcessPoolExecutor(args.jobs) as pool:
+        records = list(pool.map(run_one, jobs))
+    print(f"runs: {runs}; 4 views {', '.join(HEADLINE)}, TrackConfig defaults, frames 0-{args.frames - 1}\n")
+    print(f"| sequence | seed | first pose, mean joint error mm | agreement | ambiguous | "
+          f"tracked from the true init, last {TAIL} frames mm | from the found pose mm | difference mm |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in records:
+        print(f"| {r['sequence']} | {r['seed']} | {r['init_error_mm']:.1f} | {r['agreement']:.2f} | "
+              f"{'yes' if r['ambiguous'] else 'no'} | {r['given_mm']:.1f} | {r['found_mm']:.1f} | "
+              f"{r['found_mm'] - r['given_mm']:+.1f} |")
+    init = np.array([r["init_error_mm"] for r in records])
+    diff = np.array([r["found_mm"] - r["given_mm"] for r in records])
+    print(f"\nfirst pose within 50 mm: {np.mean(init <= 50):.0%} of {len(records)} (target 90 %); "
+          f"median {np.median(init):.1f} mm")
+    if args.frames:
+            print(f"track from the found pose within 10 mm of the track from the true init: "
+              f"{np.mean(diff <= 10):.0%} (mean difference {diff.mean():+.1f} mm)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
