@@ -1,6 +1,6 @@
 """The real recording end to end: distance to the hand-annotated peer estimate (there is no ground truth).
 
-    python benchmarks/real.py [--seeds 0 1 2] [--real-dir ../shared/data/real/pose2sim-static]
+    python benchmarks/real.py [--seeds 0 1 2] [--real-dir ../shared/data/real/pose2sim-static] [--no-init]
 
 Tracks ``pose2sim-static`` (a man standing still in a T-pose, 4 calibrated 1080×1920
 cameras, 11 frames; its README says how its plates and peer were made) with
@@ -10,7 +10,9 @@ prints a Markdown row per seed and their mean: the mean distance of the tracked 
 the peer, the mean joint spread (markerless.confidence) and the silhouette precision and
 recall (``markerless evaluate``). The peer is good to 2-4 cm by its maker's account and the
 calibration's views disagree by about 20 px (the README), so distances of a few
-centimetres are what agreement looks like here.
+centimetres are what agreement looks like here. ``--no-init`` tracks a copy of the folder
+(linked) without its ``init_joints.csv``, as a user's recording: the run finds its first
+pose from the images (issue 23's target: frame 0 within 60 mm of the peer).
 """
 
 from __future__ import annotations
@@ -44,21 +46,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--real-dir", type=Path, default=None, help="the recording (default: ../shared/data/real/...)")
     parser.add_argument("--out", type=Path, default=None, help="where the runs go (default: a temporary folder)")
+    parser.add_argument("--no-init", action="store_true", help="track without init_joints.csv (first pose searched)")
     args = parser.parse_args(argv)
     seq = args.real_dir or find_real_dir()
     if seq is None or not (seq / "calibration.toml").is_file():
         print("no real recording: pass --real-dir (shared/data/README.md)", file=sys.stderr)
         return 2
     _, peer = read_joints_csv(seq / "peer_manual.csv")
-    print(f"{seq.name}, TrackConfig defaults, {machine()}\n")
+    print(f"{seq.name}, TrackConfig defaults{', no init_joints.csv' if args.no_init else ''}, {machine()}\n")
     print("| seed | frame 0 (mm) | all frames (mm) | farthest joints (mm, all frames) | mean spread (mm) | "
           "precision | recall |\n|---|---|---|---|---|---|---|")
     rows = []
     with tempfile.TemporaryDirectory(prefix="markerless-real-") as tmp:
         root = args.out or Path(tmp)
+        tracked = seq
+        if args.no_init:
+            tracked = root / "without_init" / seq.name
+            tracked.mkdir(parents=True, exist_ok=True)
+            for entry in seq.iterdir():
+                if entry.name != "init_joints.csv" and not (tracked / entry.name).exists():
+                    (tracked / entry.name).symlink_to(entry.resolve())
         for seed in args.seeds:
             out = root / f"seed{seed}"
-            result = track_sequence(seq, out, TrackConfig(seed=seed))
+            result = track_sequence(tracked, out, TrackConfig(seed=seed), overwrite=True)
             metrics = evaluate_run(out, seq)
             d = np.linalg.norm(result.joints3d - peer[result.frames], axis=-1)  # (F, J)
             per_joint = d.mean(axis=0)
