@@ -83,27 +83,6 @@ def test_sized_model_stands_as_tall_as_asked():
     assert standing_height(model) == pytest.approx(0.961 * 1500.0)
 
 
-def test_sized_model_takes_the_shipped_proportions_of_the_joints():
-    """The default preset ships proportions learnt from the tuning clips: its torso (pelvis to neck) is
-    shorter and its legs longer than the preset's own cones scaled to the same height; a preset without
-    proportions (spine) is scaled as it is."""
-    from markerless.initialise import load_proportions
-
-    preset = load_preset("default")
-    lengths, offsets = load_proportions(preset)
-    assert lengths.shape == (preset.K,) and offsets.shape == (preset.K, 3)
-    learnt = sized_model(preset, 1500.0)
-    s = 0.961 * 1500.0 / standing_height(preset)
-    part = {p.name: k for k, p in enumerate(preset.parts)}
-    assert learnt.parts[part["torso"]].length < 0.8 * s * preset.parts[part["torso"]].length
-    assert learnt.parts[part["l_shin"]].length > 1.1 * s * preset.parts[part["l_shin"]].length
-    assert load_proportions(load_preset("spine")) is None
-    spine = load_preset("spine")
-    scaled = sized_model(spine, 1500.0)
-    np.testing.assert_allclose([p.length for p in scaled.parts],
-                               [p.length * 0.961 * 1500.0 / standing_height(spine) for p in spine.parts])
-
-
 def test_the_limb_groups_add_each_forearm_with_its_upper_arms_twist():
     model = load_preset("default")
     groups = search_groups(model, ("l_uarm",))

@@ -53,9 +53,7 @@ References
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
 
 import numpy as np
 from numpy.typing import NDArray
@@ -80,7 +78,6 @@ __all__ = [
     "PersonBlob",
     "PoseSearch",
     "hull_occupancy",
-    "load_proportions",
     "locate_person",
     "calibration_poses",
     "prior_states",
@@ -230,40 +227,12 @@ def locate_person(rig: Rig, masks: NDArray[np.bool_], settings: InitSettings = I
 # ------------------------------------------------------------------ sizes and prior
 
 
-def load_proportions(model: BodyModel) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-    """The shipped proportions of ``model``'s preset: lengths ``(K,)`` and offsets ``(K, 3)`` as fractions
-    of the standing height (``markerless/data/proportions_<name>.toml``, written by
-    ``benchmarks/learn_proportions.py`` from the tuning clips), or None where none ship."""
-    ref = resources.files("markerless.data").joinpath(f"proportions_{model.name}.toml")
-    if not ref.is_file():
-        return None
-    table = tomllib.loads(ref.read_text(encoding="utf-8"))
-    missing = [p.name for p in model.parts if p.name not in table]
-    if missing:
-        raise InputError(f"has no proportions for the parts {missing}", path=str(ref))
-    lengths = np.array([float(table[p.name]["length"]) for p in model.parts])
-    offsets = np.array([[float(v) for v in table[p.name]["offset"]] for p in model.parts])
-    return lengths, offsets
-
-
 def sized_model(model: BodyModel, top: float) -> BodyModel:
     """The preset scaled so that a person standing on the floor reaches ``top`` mm with the top of
-    the head (the ankle at :data:`ANKLE_HEIGHT` of the height).
-
-    Lengths and offsets take the preset's shipped proportions (:func:`load_proportions`:
-    those of the 15 joints on CMU skeletons, whose torso is shorter and legs longer than the
-    preset's cones say) where it has them, else its own; radii scale with the height.
-    """
+    the head (lengths, offsets and radii alike; the ankle at :data:`ANKLE_HEIGHT` of the height)."""
     if not top > 0:
         raise InputError(f"must be positive, got {top}", field="top")
-    height = (1.0 - ANKLE_HEIGHT) * top
-    proportions = load_proportions(model)
-    if proportions is not None:
-        model = model.with_sizes(lengths=proportions[0] * height, offsets=proportions[1] * height,
-                                 radius_scale=height / standing_height(model))
-        s = height / standing_height(model)  # the mean proportions' own height, brought to this one
-        return model.with_sizes(lengths=np.array([p.length for p in model.parts]) * s, offsets=model.offsets * s)
-    s = height / standing_height(model)
+    s = (1.0 - ANKLE_HEIGHT) * top / standing_height(model)
     lengths = np.array([p.length for p in model.parts]) * s
     return model.with_sizes(lengths=lengths, offsets=model.offsets * s, radius_scale=s)
 
