@@ -77,3 +77,14 @@ def append_rows(title: str, header: list[str], rows: list[list[str]], note: str 
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     with path.open("a") as fh:
         fh.write("\n".join(lines) + "\n")
+
+
+def unseen_names(names: list[str], family: bool) -> list[str]:
+    """``names``, then with ``family`` every ``[[sequence]]`` of benchmarks/unseen.toml not among them."""
+    import tomllib
+
+    names = list(names)
+    if family:
+        recipes = tomllib.loads((Path(__file__).with_name("unseen.toml")).read_text())
+        names += [t["name"] for t in recipes["sequence"] if t["name"] not in names]
+    return names

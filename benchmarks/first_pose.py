@@ -36,6 +36,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one
 
 import numpy as np  # noqa: E402
 
+from _common import unseen_names  # noqa: E402
 from make_sequences import cache_root, code_hash  # noqa: E402
 
 HEADLINE = ("C1", "C2", "C3", "C4")
@@ -96,12 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=60, help="frames tracked from each start (default 60)")
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args(argv)
-    names = list(args.sequences)
-    if args.family:
-        import tomllib
-
-        recipes = tomllib.loads((Path(__file__).with_name("unseen.toml")).read_text())
-        names += [t["name"] for t in recipes["sequence"] if t["name"] not in names]
+    names = unseen_names(args.sequences, args.family)
     root = args.root or cache_root() / "unseen"
     missing = [n for n in names if not (root / n / "groundtruth.csv").is_file()]
     if missing or not names:

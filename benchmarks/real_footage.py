@@ -29,6 +29,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one
 
 import numpy as np  # noqa: E402
 
+from _common import unseen_names  # noqa: E402
 from make_sequences import cache_root, code_hash  # noqa: E402
 
 HEADLINE = ("C1", "C2", "C3", "C4")
@@ -81,12 +82,7 @@ def main(argv: list[str] | None = None) -> int:
 
     settings = parse_assignments(args.set, sweep=False, option="--set")
     tag = "".join(f"_{k}={v}" for k, v in sorted(settings.items()))
-    names = list(args.sequences)
-    if args.family:
-        import tomllib
-
-        recipes = tomllib.loads((Path(__file__).with_name("unseen.toml")).read_text())
-        names += [t["name"] for t in recipes["sequence"] if t["name"] not in names]
+    names = unseen_names(args.sequences, args.family)
     root = cache_root() / "unseen"
     missing = [n for n in names if not (root / n / "recipe.json").is_file()]
     if missing or not names:
