@@ -88,3 +88,12 @@ def unseen_names(names: list[str], family: bool) -> list[str]:
         recipes = tomllib.loads((Path(__file__).with_name("unseen.toml")).read_text())
         names += [t["name"] for t in recipes["sequence"] if t["name"] not in names]
     return names
+
+
+def without_init(folder: Path, into: Path) -> Path:
+    """``folder`` as a folder of links in ``into``, less its ``init_joints.csv``: a user's recording."""
+    into.mkdir(parents=True, exist_ok=True)
+    for entry in folder.iterdir():
+        if entry.name != "init_joints.csv" and not (into / entry.name).exists():
+            (into / entry.name).symlink_to(entry.resolve())
+    return into

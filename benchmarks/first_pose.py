@@ -36,21 +36,12 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one
 
 import numpy as np  # noqa: E402
 
-from _common import unseen_names  # noqa: E402
+from _common import unseen_names, without_init  # noqa: E402
 from make_sequences import cache_root, code_hash  # noqa: E402
 
 HEADLINE = ("C1", "C2", "C3", "C4")
 TAIL = 20
 """Frames at the end of each tracked window whose error is compared."""
-
-
-def _without_init(folder: Path, into: Path) -> Path:
-    """``folder`` as a folder of links, less its ``init_joints.csv``: a user's recording."""
-    into.mkdir(parents=True, exist_ok=True)
-    for entry in folder.iterdir():
-        if entry.name != "init_joints.csv" and not (into / entry.name).exists():
-            (into / entry.name).symlink_to(entry.resolve())
-    return into
 
 
 def run_one(job: tuple[str, int, str, int]) -> dict:
@@ -80,7 +71,7 @@ def run_one(job: tuple[str, int, str, int]) -> dict:
     if n_frames:
         record["given_mm"] = tail_error(track_sequence(folder, out / "given", config, overwrite=True))
         with tempfile.TemporaryDirectory(prefix="markerless-first-pose-") as tmp:
-            record["found_mm"] = tail_error(track_sequence(_without_init(folder, Path(tmp) / folder.name),
+            record["found_mm"] = tail_error(track_sequence(without_init(folder, Path(tmp) / folder.name),
                                                            out / "found", config, overwrite=True))
     out.mkdir(parents=True, exist_ok=True)
     done.write_text(json.dumps(record))

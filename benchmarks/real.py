@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import machine
+from _common import machine, without_init
 from markerless.evaluate import evaluate_run
 from markerless.io.joints_csv import read_joints_csv
 from markerless.joints import JOINT_NAMES
@@ -59,13 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="markerless-real-") as tmp:
         root = args.out or Path(tmp)
-        tracked = seq
-        if args.no_init:
-            tracked = root / "without_init" / seq.name
-            tracked.mkdir(parents=True, exist_ok=True)
-            for entry in seq.iterdir():
-                if entry.name != "init_joints.csv" and not (tracked / entry.name).exists():
-                    (tracked / entry.name).symlink_to(entry.resolve())
+        tracked = without_init(seq, root / "without_init" / seq.name) if args.no_init else seq
         for seed in args.seeds:
             out = root / f"seed{seed}"
             result = track_sequence(tracked, out, TrackConfig(seed=seed), overwrite=True)
