@@ -18,6 +18,7 @@ from markerless.first_pose import check_init_joints, first_pose
 from markerless.initialise import (
     InitSettings,
     calibration_poses,
+    coronal_twin,
     locate_person,
     prior_states,
     search_groups,
@@ -117,6 +118,22 @@ def test_the_search_finds_heading_and_raised_arms_on_any_score():
     err = np.linalg.norm(joint_positions(model, found.state[None])[0] - target, axis=1)
     assert err.mean() < 40.0
     assert found.sector_scores[0] == found.log_likelihood == max(found.sector_scores)
+
+
+def test_the_twin_faces_the_other_way_with_the_same_joints_relabelled():
+    """A T-pose's twin stands where it stood, turned by 180°: its left wrist is where the right one was."""
+    model = load_preset("default")
+    x = _posed(model, 0.7)
+    x[model.dof_index("r_elbow_flex")] = 0.6
+    twin = coronal_twin(model, x)
+    yaw = model.dof_index("root_yaw")
+    assert np.cos(twin[yaw] - x[yaw]) == pytest.approx(-1.0, abs=0.02)
+    joints, twin_joints = joint_positions(model, np.stack([x, twin]))
+    facing = np.r_[np.cos(x[yaw]), np.sin(x[yaw]), 0.0]
+    lw, rw = JOINT_INDEX["l_wrist"], JOINT_INDEX["r_wrist"]
+    lateral = lambda p: p - (p @ facing) * facing  # noqa: E731  the coronal plane's coordinates
+    np.testing.assert_allclose(lateral(twin_joints[lw] - joints[0]), lateral(joints[rw] - joints[0]), atol=15.0)
+    np.testing.assert_allclose(twin_joints[0], joints[0], atol=15.0)
 
 
 def test_travel_picks_the_heading_that_walks_forwards():

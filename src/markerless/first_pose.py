@@ -35,8 +35,10 @@ from markerless.initialise import (
     MOTION_FRAMES,
     MOVING_MM,
     InitSettings,
+    coronal_twin,
     locate_person,
     prior_states,
+    refine,
     search_pose,
     silhouette_dice,
     sized_model,
@@ -167,14 +169,20 @@ def find_first_pose(sequence: Sequence, frame: int, views: tuple[str, ...], conf
     model = sized_model(load_preset(config.body), blob.top)
     score = FrameScore(make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device), obs)
     found = search_pose(score, model, prior_states(model, motions), blob.centre, rng, settings, travel)
+    state, best = found.state, found.log_likelihood
     iyaw = model.dof_index("root_yaw")
-    facing = np.cos(found.sector_states[:, iyaw] - found.state[iyaw])  # (S,) against the winner's heading
-    rivals = found.sector_scores[facing < 0]
-    ambiguous = bool(len(rivals)) and float(rivals.max()) > found.log_likelihood - AMBIGUOUS_MARGIN
-    dice = silhouette_dice(render_silhouettes(model, found.state, rig), obs.masks)
-    pose = FirstPose(frame=frame, joints=joint_positions(model, found.state[None])[0], source="search",
+    facing = np.cos(found.sector_states[:, iyaw] - state[iyaw])  # (S,) against the winner's heading
+    rival = float(found.sector_scores[facing < 0].max(initial=-np.inf))
+    if travel is None:  # nothing tells the heading: the twin facing the other way (step 4)
+        twin, twin_score, _ = refine(score, model, coronal_twin(model, state), rng, settings)
+        if twin_score > best:
+            state, best, twin_score = twin, twin_score, best
+        rival = max(rival, twin_score)
+    ambiguous = rival > best - AMBIGUOUS_MARGIN
+    dice = silhouette_dice(render_silhouettes(model, state, rig), obs.masks)
+    pose = FirstPose(frame=frame, joints=joint_positions(model, state[None])[0], source="search",
                      confidence=dice, ambiguous=ambiguous)
-    return pose, model, found.state
+    return pose, model, state
 
 
 def first_pose(sequence: Sequence, config: TrackConfig, views: tuple[str, ...]) -> FirstPose:

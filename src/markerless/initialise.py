@@ -27,9 +27,13 @@ the foreground of one frame:
 4. **Facing which way.** Silhouettes look almost the same from the front and the
    back. Where the person walks (the blob moves by more than
    :data:`MOVING_MM` over :data:`MOTION_FRAMES` frames) the heading is taken
-   within 90° of the direction of travel; otherwise the likelihood decides, and
-   :attr:`FirstPose.ambiguous` says when the best pose facing the other way
-   scored within :data:`AMBIGUOUS_MARGIN` of it.
+   within 90° of the direction of travel. Otherwise the best pose is put
+   against its *twin* (:func:`coronal_twin`): the same joints reflected through
+   the body's coronal plane and relabelled left for right, which is what the
+   same silhouettes show of a person facing the other way; the twin is refined
+   like a sector, and the better of the two wins.
+   :attr:`FirstPose.ambiguous` says when the loser scored within
+   :data:`AMBIGUOUS_MARGIN` of the winner.
 
 The result's :attr:`FirstPose.confidence` is the silhouette agreement of the
 posed model with the frame's foreground, the Dice coefficient 2|M∩S| / (|M| + |S|)
@@ -80,7 +84,9 @@ __all__ = [
     "hull_occupancy",
     "locate_person",
     "calibration_poses",
+    "coronal_twin",
     "prior_states",
+    "refine",
     "search_groups",
     "search_pose",
     "silhouette_dice",
@@ -434,6 +440,37 @@ def search_pose(score: ScoreFn, model: BodyModel, prior: NDArray[np.float64], ce
         pick = int(ahead[0]) if len(ahead) else 0
     return PoseSearch(state=states[pick].copy(), log_likelihood=float(scores[pick]), evaluations=n_eval,
                       sector_states=states, sector_scores=scores)
+
+
+def coronal_twin(model: BodyModel, state: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The pose facing the other way that the same silhouettes show: state (D,) -> (D,).
+
+    The joints are reflected through the body's coronal plane (vertical, through
+    the pelvis, square to the heading) and their left and right labels
+    exchanged; the state fitted to them (:func:`markerless.body.fit.fit_pose`,
+    from the state turned by 180°) is the twin. A standing or T-posed body and its
+    twin differ only in what faces forwards (the feet, the bend of knees and
+    elbows).
+    """
+    from markerless.body.fit import fit_pose
+    from markerless.triangulate import MIRROR
+
+    iyaw = model.dof_index("root_yaw")
+    joints = joint_positions(model, np.asarray(state, float)[None])[0]  # (J, 3)
+    facing = np.array([np.cos(state[iyaw]), np.sin(state[iyaw]), 0.0])
+    pelvis = joints[JOINT_INDEX["pelvis"]]
+    reflected = joints - 2.0 * ((joints - pelvis) @ facing)[:, None] * facing
+    x0 = np.array(state, dtype=np.float64)
+    x0[iyaw] += np.pi
+    return fit_pose(model, reflected[MIRROR], x0=model.clip(x0))
+
+
+def refine(score: ScoreFn, model: BodyModel, x: NDArray[np.float64], rng: np.random.Generator,
+           settings: InitSettings = InitSettings()) -> tuple[NDArray[np.float64], float, int]:
+    """One state (D,) refined as a sector's seeds are (:func:`_anneal`): -> (state, score, evaluations)."""
+    groups = search_groups(model, tuple(n for n in LIMBS if n in model.part_names))
+    x = np.asarray(x, float)[None]
+    return _anneal(score, model, x, as_log_weights(score(x).total), groups, rng, settings)
 
 
 def silhouette_dice(model_masks: NDArray[np.bool_], masks: NDArray[np.bool_]) -> float:
