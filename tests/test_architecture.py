@@ -151,8 +151,8 @@ def test_likelihoods_and_filters_meet_only_in_the_scoring_contract():
 
 
 def test_observation_knows_no_body_camera_likelihood_or_filter():
-    allowed = ("markerless.errors", "markerless.schema", "markerless.observe", "markerless.foreground_kernels",
-               "markerless.io")
+    allowed = ("markerless.errors", "markerless.joints", "markerless.schema", "markerless.observe",
+               "markerless.foreground_kernels", "markerless.io")
     wrong = [f"{m} imports {t}" for m in MODULES if under(m, "markerless.observe")
              for t in imports(m) if not under(t, *allowed)]
     assert wrong == []

@@ -146,6 +146,13 @@ class TrackConfig:
     sigma_m: float = setting(LikelihoodSettings.sigma_m, "σ of the mismatch term (silhouette likelihood).", POSITIVE)
     n_edge: int = setting(LikelihoodSettings.n_edge, "Edge samples per part, on each contour line.", COUNT)
     n_region: int = setting(LikelihoodSettings.n_region, "Region samples per part.", COUNT)
+    keypoints: bool = setting(False, "Score the projected joints against the 2D keypoints of SEQ/keypoints/<cam>/ "
+                              "too (the likelihood's keypoint term; docs/algorithms.md).",
+                              cli="--keypoints/--no-keypoints")
+    sigma_k: float = setting(LikelihoodSettings.sigma_k, "σ_k of the keypoint term, px: the detection error its "
+                             "robust penalty treats as small.", POSITIVE)
+    keypoint_weight: float = setting(LikelihoodSettings.keypoint_weight, "w of the keypoint term: its weight "
+                                     "beside the silhouettes.", POSITIVE)
     edge_ksize: int = setting(ObserveParams.edge_ksize, "The gradient map's Gaussian, odd (paper: 5; 13 tolerates "
                               "the model's shape error, docs/tuning.md).", ODD, before=5)
     background: str = setting(
@@ -182,7 +189,8 @@ class TrackConfig:
     def likelihood_settings(self) -> LikelihoodSettings:
         """What the likelihood is given."""
         return LikelihoodSettings(sigma_g=self.sigma_g, sigma_r=self.sigma_r, sigma_m=self.sigma_m,
-                                  n_edge=self.n_edge, n_region=self.n_region)
+                                  n_edge=self.n_edge, n_region=self.n_region, sigma_k=self.sigma_k,
+                                  keypoint_weight=self.keypoint_weight)
 
     @property
     def observe_params(self) -> ObserveParams:

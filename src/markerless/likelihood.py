@@ -25,6 +25,19 @@ covered when it lies inside some part's projected outline. The fraction u of
 uncovered pixels adds −½ u / σ_m² per view, charged to the part nearest to each
 uncovered pixel (so per-part terms still add up).
 
+Both may also read a user's 2D keypoint detections, where a run asks for them
+(``markerless track --keypoints``; :mod:`markerless.observe.keypoints` puts one
+person's 15 joints per view into the observation). The keypoint term
+(:func:`keypoint_terms`) scores each state's projected joints against them,
+weighted by the detector's confidence, with a robust (Cauchy) penalty, so that a
+wrong or swapped detection costs little more than a missing one:
+
+    log p_k(Z | X) = −½ w Σ_v (1/J) Σ_j c_vj log(1 + ‖π_v(X_j) − z_vj‖² / σ_k²)
+
+beside eq. (3): log-likelihoods add, as for independent evidence. Each joint's
+penalty is charged to the part that moves it (the one it ends, or the parent of
+the one it starts), so the hierarchical filter's per-part terms see it.
+
 Map values are read by bilinear interpolation; samples outside the image count
 as background (0).
 
@@ -46,7 +59,7 @@ import numpy as np
 from markerless.body import BodyModel, segment_endpoints
 from markerless.body.kernels import part_poses_fast
 from markerless.cameras import Rig
-from markerless.observe import Observation
+from markerless.observe import KeypointFrame, Observation
 from markerless.outline import ProjectedParts, SampleLayout, project_parts
 from markerless.schema import COUNT, POSITIVE, check_fields, setting
 from markerless.scoring import LikelihoodResult
@@ -59,6 +72,8 @@ class LikelihoodSettings:
     sigma_g, sigma_r: σ_g and σ_r of eq. (3). n_edge, n_region: samples per part
     (n_edge on each contour line). sigma_m: σ of the mismatch term, n_coverage:
     foreground pixels Q drawn per view for it. chunk: particles per block (memory).
+    sigma_k (px), keypoint_weight: σ_k and w of the keypoint term, read only where
+    the observation holds keypoints.
     """
 
     sigma_g: float = setting(0.3, rule=POSITIVE)
@@ -68,6 +83,8 @@ class LikelihoodSettings:
     sigma_m: float = setting(0.3, rule=POSITIVE)
     n_coverage: int = setting(200, rule=COUNT)
     chunk: int = setting(2048, rule=COUNT)
+    sigma_k: float = setting(10.0, rule=POSITIVE)
+    keypoint_weight: float = setting(30.0, rule=POSITIVE)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -161,6 +178,39 @@ def coverage_terms(proj: ProjectedParts, pixels: np.ndarray, settings: Likelihoo
     return -0.5 * frac.sum(axis=0) / settings.sigma_m**2
 
 
+def keypoint_charges(model: BodyModel) -> np.ndarray:
+    """(J,) int: the part each evaluation joint's keypoint penalty is charged to.
+
+    A joint at the tip of part k moves with k's rotations; one at k's start (a
+    shoulder, a hip) moves with k's parent, which is charged (the root part
+    charges itself).
+    """
+    parts = np.asarray(model.joint_parts, dtype=np.intp)
+    parents = np.asarray(model.parents, dtype=np.intp)[parts]
+    return np.where(np.asarray(model.joint_at_tip) | (parents < 0), parts, np.maximum(parents, 0))
+
+
+def keypoint_terms(model: BodyModel, rig: Rig, states: np.ndarray, keypoints: KeypointFrame,
+                   settings: LikelihoodSettings) -> np.ndarray:
+    """Per-part log-likelihood of the keypoint term (module docstring), summed over views.
+
+    states (N, D); keypoints: one person's detections per view, ``uv (V, J, 2)``
+    px (NaN: missing) and ``conf (V, J)`` (0: missing). Returns (N, K).
+    A joint behind a camera is as far as can be: its penalty is that of a miss
+    by 10⁴ σ_k.
+    """
+    from markerless.body import joint_positions
+
+    joints = joint_positions(model, states)  # (N, J, 3)
+    proj = rig.project(joints)  # (V, N, J, 2)
+    d2 = ((proj - keypoints.uv[:, None]) ** 2).sum(axis=-1) / settings.sigma_k**2  # (V, N, J)
+    d2 = np.where(rig.depth(joints) > 0, d2, 1e8)
+    rho = keypoints.conf[:, None] * np.log1p(np.nan_to_num(d2, nan=0.0))  # missing: conf 0
+    per_joint = rho.sum(axis=0) / rho.shape[-1]  # (N, J), views summed, joints averaged
+    charge = np.eye(model.K)[keypoint_charges(model)]  # (J, K) one-hot
+    return -0.5 * settings.keypoint_weight * (per_joint @ charge)
+
+
 def foreground_samples(masks: np.ndarray, n: int) -> np.ndarray:
     """Up to n foreground pixels per view, evenly spaced in raster order.
 
@@ -245,6 +295,8 @@ class EdgeRegionLikelihood:
         states = np.atleast_2d(np.asarray(states, float))
         step = self.settings.chunk
         parts = np.concatenate([self._terms(states[i : i + step], obs) for i in range(0, len(states), step)])
+        if obs.keypoints is not None:
+            parts += keypoint_terms(self.model, self.rig, states, obs.keypoints, self.settings)
         return LikelihoodResult(total=parts.sum(axis=1), parts=parts)
 
 

@@ -43,7 +43,7 @@ from markerless.io.run import DERIVED_FILES, clear_run, run_files
 from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
 from markerless.likelihood import FrameScore, make_likelihood
-from markerless.observe import iter_observations, prefetch
+from markerless.observe import KeypointFrame, frame_keypoints, iter_observations, prefetch
 from markerless.initialise import prior_states
 from markerless.recovery import LostDetector, joints_off_silhouettes, recover
 from markerless.shape import fit_radii
@@ -137,6 +137,30 @@ def body_shape(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, 
 
     factor = fit_radii(model, total)
     return model.with_sizes(radius_scale=factor), factor
+
+
+def keypoint_reader(sequence: Sequence, views: tuple[str, ...], model: BodyModel, rig
+                    ) -> Callable[[int, np.ndarray], KeypointFrame]:
+    """``read(frame, previous state (D,)) -> KeypointFrame``: each view's detections at the frame, one
+    person per view, the one nearest the previous estimate (:mod:`markerless.observe.keypoints`).
+
+    Raises
+    ------
+    InputError
+        (naming the folder) No view has a ``keypoints/<cam>/`` folder.
+    """
+    have = [v for v in views if sequence.has_keypoints(v)]
+    if not have:
+        raise InputError(f"--keypoints: none of the cameras {list(views)} has a keypoints/<cam>/ folder of 2D "
+                         "keypoint files (markerless.io.keypoints)", path=sequence.root / "keypoints",
+                         field="keypoints")
+
+    def read(frame: int, previous: np.ndarray) -> KeypointFrame:
+        detections = [sequence.read_keypoints(v, frame) if v in have else None for v in views]
+        reference = rig.project(joint_positions(model, previous[None])[0])  # (V, J, 2)
+        return frame_keypoints(detections, reference)
+
+    return read
 
 
 def _savez_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -422,6 +446,7 @@ def track_sequence(
     fitted = np.where(np.isnan(pose.joints), joint_positions(model, state0[None])[0], pose.joints)
     write_init(out / "first_pose.csv", replace(pose, joints=fitted))  # what the run started from
     recovery = _Recovery(config, model, rig, state0)
+    read_keypoints = keypoint_reader(sequence, tuple(views), model, rig) if config.keypoints else None
     if resuming:
         rng = _resume(out, config, recorder, flt, recovery)
     else:
@@ -441,6 +466,8 @@ def track_sequence(
         previous = np.asarray(recorder.lists["states"][-1]) if done else state0
         for f, obs in prefetch(observations):  # the next frame is read while this one is tracked
             obs = near_model(obs, model, previous, rig, config)  # drop foreground far from the body
+            if config.keypoints:
+                obs.keypoints = read_keypoints(f, previous)
             empty = int((~obs.masks.any(axis=(1, 2))).sum())  # views where the person is not seen
             t0 = time.perf_counter()
             score = FrameScore(likelihood, obs)

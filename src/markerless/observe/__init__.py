@@ -1,6 +1,6 @@
 """The observation stage: foreground masks, edge (gradient) maps and region maps.
 
-Four modules, one step each:
+Five modules, one step each:
 
 - :mod:`markerless.observe.foreground` — where the person is: background
   subtraction against a plate (:func:`foreground_mask`, :class:`PlateForeground`)
@@ -9,6 +9,8 @@ Four modules, one step each:
   where a camera has none: the temporal median of sampled frames (:func:`learn_plate`);
 - :mod:`markerless.observe.maps` — what the likelihood reads: the gradient and
   region maps of a frame's masks (:func:`observe_frame` -> :class:`Observation`);
+- :mod:`markerless.observe.keypoints` — a user's 2D keypoint detections, one
+  person per view, where a run reads them (:func:`frame_keypoints`);
 - :mod:`markerless.observe.stream` — the two over a sequence
   (:func:`iter_observations`, :class:`ObserveParams`), read ahead in a thread
   (:func:`prefetch`).
@@ -35,6 +37,7 @@ from markerless.observe.foreground import (
     keep_touching,
     mask_iou,
 )
+from markerless.observe.keypoints import KeypointFrame, choose_person, frame_keypoints
 from markerless.observe.maps import Observation, common_frame, edge_map, edge_normaliser, observe_frame, region_map
 from markerless.observe.background import BackgroundParams, LearntPlate, learn_plate, sample_frames, temporal_median
 from markerless.observe.stream import ObserveParams, iter_observations, keep_near, mask_source, prefetch
@@ -42,6 +45,7 @@ from markerless.observe.stream import ObserveParams, iter_observations, keep_nea
 __all__ = [
     "BackgroundParams",
     "GAIN_STRIDE",
+    "KeypointFrame",
     "LearntPlate",
     "ForegroundParams",
     "MaskCleanup",
@@ -50,8 +54,10 @@ __all__ = [
     "Observation",
     "ObserveParams",
     "PlateForeground",
+    "choose_person",
     "clean_mask",
     "common_frame",
+    "frame_keypoints",
     "edge_map",
     "edge_normaliser",
     "estimate_gain",

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from markerless.observe.keypoints import KeypointFrame
 from markerless.schema import ODD, ODD_OR_OFF, check_value
 
 __all__ = ["Observation", "common_frame", "edge_map", "edge_normaliser", "observe_frame", "region_map"]
@@ -210,6 +211,10 @@ class Observation:
         arrays, so ``edges`` and ``regions`` are views of them and no copy is
         made; otherwise :meth:`padded_maps` makes them on first use. The maps
         are not to be changed after that.
+    keypoints : KeypointFrame, optional
+        One person's 2D keypoint detections per view
+        (:mod:`markerless.observe.keypoints`), where the run reads them; the
+        likelihood then adds its keypoint term.
     """
 
     masks: np.ndarray
@@ -217,6 +222,7 @@ class Observation:
     regions: np.ndarray
     padded: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
     sizes: np.ndarray | None = None
+    keypoints: KeypointFrame | None = None
 
     def __post_init__(self) -> None:
         V, H, W = self.masks.shape

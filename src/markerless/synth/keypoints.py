@@ -22,16 +22,23 @@ be measured against joints whose truth is known::
 Confidences of the detections kept are uniform in ``[0.5, 1)`` and independent
 of the noise. Every draw comes from the ``Generator`` passed in, in a fixed
 order, so one seed gives the same detections bit for bit.
+
+:func:`write_keypoints` writes such detections of a whole sequence as the
+OpenPose JSON files a detector would leave in ``SEQ/keypoints/<cam>/``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence as SequenceOf
+from pathlib import Path
+
 import numpy as np
 
 from markerless.cameras import Rig
+from markerless.io.keypoints import BODY_25, KeypointLayout, joints_to_layout, write_openpose_json
 from markerless.triangulate import LR_PAIRS
 
-__all__ = ["detect"]
+__all__ = ["detect", "write_keypoints"]
 
 
 def detect(rig: Rig, joints: np.ndarray, rng: np.random.Generator, *, noise: float = 5.0,
@@ -71,3 +78,24 @@ def detect(rig: Rig, joints: np.ndarray, rng: np.random.Generator, *, noise: flo
         uv[v, pair], conf[v, pair] = uv[v, pair[::-1]], conf[v, pair[::-1]]
     uv[conf == 0] = np.nan
     return uv, conf
+
+
+def write_keypoints(root: str | Path, rig: Rig, cameras: SequenceOf[str], frames: SequenceOf[int],
+                    joints: np.ndarray, rng: np.random.Generator, layout: KeypointLayout = BODY_25,
+                    **corruption: float) -> None:
+    """Detections of known joints (:func:`detect`) written as ``root/keypoints/<cam>/`` OpenPose files.
+
+    rig: the V cameras named ``cameras``; frames (F,) and joints (F, J, 3) world mm;
+    ``corruption``: :func:`detect`'s ``noise``, ``dropout`` and ``swap``. One file per
+    camera and frame, ``<cam>_<frame:012d>_keypoints.json``, one person each, in
+    ``layout`` (BODY_25 has no head top: the head is missing, as from OpenPose).
+    """
+    folders = [Path(root) / "keypoints" / name for name in cameras]
+    for folder in folders:
+        folder.mkdir(parents=True, exist_ok=True)
+    for f, frame_joints in zip(frames, joints):
+        uv, conf = detect(rig, frame_joints, rng, **corruption)  # (V, J, 2), (V, J)
+        points, confidence = joints_to_layout(layout, uv, conf)
+        for v, folder in enumerate(folders):
+            write_openpose_json(folder / f"{folder.name}_{int(f):012d}_keypoints.json", points[v][None],
+                                confidence[v][None])

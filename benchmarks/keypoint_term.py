@@ -1,0 +1,126 @@
+"""The keypoint term of the likelihood, with and without, at equal evaluations (issue 23, item 3).
+
+    # choose σ_k and w on the TUNING set (benchmarks/recipes.toml's tuning clips)
+    python benchmarks/keypoint_term.py --tuning --frames 100 --settings '{}' \\
+        '{"keypoints": true}' '{"keypoints": true, "keypoint_weight": 3}'
+    # report on the unseen family (benchmarks/unseen.toml), seeds 0-2
+    python benchmarks/keypoint_term.py --family --seeds 0 1 2 --settings '{}' '{"keypoints": true}'
+
+Each sequence is linked into a scratch folder with ``keypoints/<cam>/`` OpenPose files
+made from its ground truth by :func:`markerless.synth.keypoints.write_keypoints`: 5 px
+of noise, 10 % dropouts, 5 % left/right swaps per pair and view (issue 23's figures),
+in the BODY_25 layout (no head top, as OpenPose). The detections are drawn from a
+generator seeded by the sequence's name alone, so every setting and seed reads the same
+files. The sequence's own ``init_joints.csv`` starts every run, so that the runs differ
+only in the likelihood. Every setting (a JSON object of ``TrackConfig`` fields over the
+defaults, on the four headline views) is tracked with each seed; a Markdown table gives
+per sequence the mean 3D error and the wrists' mean error of each setting (mean over the
+seeds), then the means over sequences and the evaluations per frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from _common import machine, unseen_names
+from markerless.io.joints_csv import read_joints_csv
+from markerless.io.sequence import open_sequence
+from markerless.joints import JOINT_INDEX
+from markerless.synth.keypoints import write_keypoints
+from markerless.track import TrackConfig, track_sequence
+
+WRISTS = [JOINT_INDEX["l_wrist"], JOINT_INDEX["r_wrist"]]
+CORRUPTION = dict(noise=5.0, dropout=0.10, swap=0.05)
+"""Issue 23's synthetic detector: 5 px of noise, 10 % dropouts, 5 % left/right swaps."""
+
+
+def with_keypoints(folder: Path, into: Path, frames: int | None) -> Path:
+    """``folder`` linked into ``into`` with synthetic keypoint files of its ground truth added."""
+    into.mkdir(parents=True, exist_ok=True)
+    for entry in folder.iterdir():
+        if entry.name != "keypoints" and not (into / entry.name).exists():
+            (into / entry.name).symlink_to(entry.resolve())
+    seq = open_sequence(into)
+    gt_frames, truth = read_joints_csv(folder / "groundtruth.csv")
+    n = len(gt_frames) if frames is None else min(frames, len(gt_frames))
+    seed = int.from_bytes(hashlib.sha256(folder.name.encode()).digest()[:8], "little")
+    write_keypoints(into, seq.rig, seq.camera_names, gt_frames[:n], truth[:n], np.random.default_rng(seed),
+                    **CORRUPTION)
+    return into
+
+
+def score(out: Path, folder: Path) -> tuple[float, float, float]:
+    """(mean 3D error, wrists' mean error, evaluations per frame) of a finished run."""
+    frames, estimate = read_joints_csv(out / "joints3d.csv")
+    gt_frames, truth = read_joints_csv(folder / "groundtruth.csv")
+    index = {int(f): i for i, f in enumerate(gt_frames)}
+    err = np.linalg.norm(estimate - truth[[index[int(f)] for f in frames]], axis=-1)  # (F, J)
+    evaluations = np.load(out / "track.npz")["n_evaluations"]
+    return float(err.mean()), float(err[:, WRISTS].mean()), float(np.mean(evaluations))
+
+
+def sequences(args: argparse.Namespace) -> list[tuple[str, Path, tuple[str, ...]]]:
+    """(name, folder, views) of the sequences asked for."""
+    if args.tuning:
+        from make_sequences import RECIPES, ensure_sequences, load_recipes
+
+        recipes = load_recipes(RECIPES)
+        names = [s.name for s in recipes.sequences if s.set == "tuning"]
+        done = ensure_sequences(recipes, names=names, log=lambda m: print("  " + m, file=sys.stderr))
+        return [(n, Path(folder), ("C1", "C2", "C3", "C4")) for n, (_, folder) in done.items()]
+    from make_unseen import ensure_family, load_family
+
+    done = ensure_family(load_family(), names=unseen_names(args.only, args.family),
+                         log=lambda m: print("  " + m, file=sys.stderr))
+    return [(n, Path(folder), recipe.headline) for n, (recipe, folder) in done.items()]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--settings", nargs="+", default=["{}", '{"keypoints": true}'],
+                        help="JSON objects of TrackConfig fields over the defaults")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--frames", type=int, default=None, help="track only the first frames")
+    parser.add_argument("--tuning", action="store_true", help="the tuning set (else the unseen family)")
+    parser.add_argument("--family", action="store_true", help="every sequence of the unseen family")
+    parser.add_argument("only", nargs="*", default=[], help="unseen sequences by name")
+    args = parser.parse_args(argv)
+    settings = [json.loads(s) for s in args.settings]
+    seqs = sequences(args)
+    if not seqs:
+        print("no sequences: name some, or pass --family or --tuning", file=sys.stderr)
+        return 2
+    print(f"{'tuning set' if args.tuning else 'unseen family'}, seeds {args.seeds}, "
+          f"{'all' if args.frames is None else args.frames} frames, keypoints {CORRUPTION}, {machine()}\n")
+    head = " | ".join(f"{json.dumps(s)} mean / wrists mm" for s in settings)
+    print(f"| sequence | {head} |\n|---|{'---|' * len(settings)}")
+    table = np.zeros((len(seqs), len(settings), 3))
+    with tempfile.TemporaryDirectory(prefix="markerless-kp-") as tmp:
+        for i, (name, folder, views) in enumerate(seqs):
+            linked = with_keypoints(folder, Path(tmp) / name, args.frames)
+            for k, extra in enumerate(settings):
+                runs = []
+                for seed in args.seeds:
+                    out = Path(tmp) / "runs" / f"{name}_{k}_{seed}"
+                    config = replace(TrackConfig(views=views, seed=seed, stop=args.frames), **extra)
+                    track_sequence(linked, out, config)
+                    runs.append(score(out, folder))
+                table[i, k] = np.mean(runs, axis=0)
+            cells = " | ".join(f"{m:.1f} / {w:.1f}" for m, w, _ in table[i])
+            print(f"| {name} | {cells} |", flush=True)
+    mean = table.mean(axis=0)
+    print(f"| **mean** | {' | '.join(f'**{m:.1f} / {w:.1f}**' for m, w, _ in mean)} |")
+    print(f"| evaluations per frame | {' | '.join(f'{e:.0f}' for *_, e in mean)} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
