@@ -1,24 +1,28 @@
 """Likelihood throughput: particle-view evaluations per second.
 
-    python benchmarks/bench_likelihood.py [--record] [--backend numba|numpy|both|cuda]
+    python benchmarks/bench_likelihood.py [--record] [--backend numba|numpy|both|cuda] [--keypoints]
 
 Default body model, default sample counts, 640×480 views of the default rig,
 the model's own silhouette as the observation. Prints a table; ``--record``
 appends it to docs/performance.md. ``--backend cuda`` times the GPU kernels
-(needs an NVIDIA GPU and ``markerless[cuda]``), up to N = 100,000.
+(needs an NVIDIA GPU and ``markerless[cuda]``), up to N = 100,000. ``--keypoints`` adds
+rows of the silhouette likelihood with its keypoint term (the model's own joints
+projected as the detections).
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 
 from _common import append_rows, machine, timeit
 from markerless.body import load_preset
 from markerless.cameras import default_rig
+from markerless.body import joint_positions
 from markerless.likelihood import LIKELIHOODS, LikelihoodSettings, gpu_available
-from markerless.observe import observe_frame
+from markerless.observe import KeypointFrame, observe_frame
 from markerless.outline import render_silhouettes
 
 
@@ -26,6 +30,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--record", action="store_true", help="append the table to docs/performance.md")
     parser.add_argument("--backend", default="both", choices=["numba", "numpy", "both", "cuda"])
+    parser.add_argument("--keypoints", action="store_true", help="also the silhouette likelihood with keypoints")
     args = parser.parse_args()
     gpu = ""
     if args.backend == "cuda":
@@ -45,16 +50,22 @@ def main() -> None:
     for V in (1, 4):
         rig = default_rig(4).subset([f"C{i + 1}" for i in range(V)])
         obs = observe_frame(render_silhouettes(model, x, rig))
+        uv = rig.project(joint_positions(model, x[None])[0])  # (V, J, 2)
+        variants = {name: (cls, obs) for name, cls in LIKELIHOODS.items()}
+        if args.keypoints:
+            kp = KeypointFrame(uv=uv, conf=np.ones(uv.shape[:2]))
+            variants["silhouette+keypoints"] = (LIKELIHOODS["silhouette"], replace(obs, keypoints=kp))
         for N in (100, 1_000, 10_000) + ((100_000,) if args.backend == "cuda" else ()):
             states = model.clip(x + rng.normal(0, 1, (N, model.D)) * np.where(model.is_rotation, 0.1, 30.0))
-            for name, cls in LIKELIHOODS.items():
+            for name, (cls, seen) in variants.items():
                 for backend in backends:
                     if backend == "numpy" and N * V > 4_000:
                         continue  # the reference path is for checking, not for speed
                     lik = cls(model, rig, settings, backend=backend)
-                    med, spread = timeit(lambda: lik(states, obs), repeats=5)
-                    rows.append([name, backend, str(V), f"{N:,}", f"{med * 1e3:.1f}", f"{spread * 1e3:.1f}", f"{N * V / med:,.0f}"])
-    header = ["likelihood", "backend", "V", "N", "median ms", "spread ms", "particle-views/s"]
+                    med, spread = timeit(lambda: lik(states, seen), repeats=5)
+                    rows.append([name, backend, str(V), f"{N:,}", f"{med * 1e3:.1f}", f"{spread * 1e3:.1f}",
+                                 f"{N * V / med:,.0f}", f"{med * 1e6 / (N * V):.2f}"])
+    header = ["likelihood", "backend", "V", "N", "median ms", "spread ms", "particle-views/s", "µs per particle-view"]
     print(machine() + gpu)
     print(f"settings: {settings}")
     for r in [header] + rows:

@@ -1,6 +1,7 @@
 """Tracking speed: filter time per frame, and end-to-end frames per second.
 
     python benchmarks/bench_tracking.py [--frames 60] [--record] [--profile]
+    python benchmarks/bench_tracking.py --only "hpf 300+500 (default" --busy [--threads 1]
 
 Renders (once, into a temporary folder) a 4-camera 640×480 sequence of the built-in
 walk with masks, then
@@ -12,6 +13,13 @@ walk with masks, then
 2. times ``markerless track`` end to end (read masks, edge maps, filter,
    writing results) on the same folder;
 3. with ``--profile``, prints where one hierarchical-filter frame spends its time.
+
+``--busy`` runs one CPU-bound process (a Python busy loop) beside all of it, as on a
+user's machine that is doing something else (issue 24: the target is 60 % of the idle
+frames/s); ``--threads N`` sets numba's thread count (default: numba's, one per core);
+``--only TEXT`` times only the filters whose name contains TEXT; the filter loop chooses its
+thread count as ``track`` does (:class:`markerless.threads.ThreadGovernor`) unless
+``--fixed-threads``.
 """
 
 from __future__ import annotations
@@ -20,6 +28,8 @@ import argparse
 import cProfile
 import pstats
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -39,6 +49,7 @@ from markerless.mocap import motion_joints
 from markerless.observe import ObserveParams, iter_observations
 from markerless.synth.gait import gait_motion
 from markerless.synth.sequence import SynthSettings, synthesize
+from markerless.threads import ThreadGovernor
 from markerless.track import TrackConfig, track_sequence
 
 PAPER = dict(aggregation="paper", explore=0.0, limb_search=0.0, feedback=False, fine_rounds=1, fine_scale=1.0, A=0.2)  # Algorithm 1
@@ -55,8 +66,9 @@ FILTERS = {
 }
 
 
-def filter_times(seq_path: Path, config: TrackConfig) -> tuple[list[float], float]:
-    """Seconds per ``step`` over the sequence, and evaluations per frame."""
+def filter_times(seq_path: Path, config: TrackConfig, govern: bool = True) -> tuple[list[float], float]:
+    """Seconds per ``step`` over the sequence, and evaluations per frame; numba's threads chosen as
+    ``track`` chooses them (:class:`markerless.threads.ThreadGovernor`) unless not ``govern``."""
     seq = open_sequence(seq_path)
     _, init = read_joints_csv(seq.init_joints_path)
     fit = fit_subject(load_preset(), init[0])
@@ -64,7 +76,9 @@ def filter_times(seq_path: Path, config: TrackConfig) -> tuple[list[float], floa
     flt = make_filter(config, fit.model, load_delta(fit.model), n_views=len(seq.rig))
     flt.initialise(fit.state, np.random.default_rng(0))
     times, evals = [], []
-    for _, obs in iter_observations(seq, ObserveParams()):
+    governor = ThreadGovernor(every=25 if govern else 0)
+    for i, (_, obs) in enumerate(iter_observations(seq, ObserveParams())):
+        governor.update(i)
         t0 = time.perf_counter()
         step = flt.step(FrameScore(lik, obs))
         times.append(time.perf_counter() - t0)
@@ -77,7 +91,28 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=60)
     parser.add_argument("--record", action="store_true", help="append the tables to docs/performance.md")
     parser.add_argument("--profile", action="store_true", help="profile one hierarchical-filter run")
+    parser.add_argument("--busy", action="store_true", help="one CPU-bound process runs beside the timings")
+    parser.add_argument("--threads", type=int, default=None, help="numba threads (default: numba's)")
+    parser.add_argument("--fixed-threads", action="store_true",
+                        help="the filter loop keeps its thread count (no ThreadGovernor; `track` still has one)")
+    parser.add_argument("--only", default="", help="only the filters whose name contains this")
     args = parser.parse_args()
+    if args.threads is not None:
+        import numba
+
+        numba.set_num_threads(args.threads)
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if args.busy else None
+    try:
+        run(args)
+    finally:
+        if busy is not None:
+            busy.kill()
+
+
+def run(args: argparse.Namespace) -> None:
+    """The timings of the module docstring."""
+    import numba
+
     with tempfile.TemporaryDirectory() as tmp:
         seq = Path(tmp) / "walk"
         joints = motion_joints(gait_motion(n_frames=args.frames, fps=60.0))
@@ -85,7 +120,9 @@ def main() -> None:
                    rng=np.random.default_rng(0))
         rows = []
         for name, config in FILTERS.items():
-            times, evals = filter_times(seq, config)
+            if args.only not in name:
+                continue
+            times, evals = filter_times(seq, config, govern=not args.fixed_threads)
             med = statistics.median(times)
             rows.append([name, f"{evals:.0f}", f"{med * 1e3:.0f}", f"{(max(times) - min(times)) * 1e3:.0f}",
                          f"{1 / med:.1f}"])
@@ -94,7 +131,7 @@ def main() -> None:
         t0 = time.perf_counter()
         track_sequence(seq, Path(tmp) / "out", TrackConfig())
         e2e = args.frames / (time.perf_counter() - t0)
-        print(machine())
+        print(f"{machine()}; numba threads {numba.get_num_threads()}{'; one busy process beside' if args.busy else ''}")
         for r in [header] + rows:
             print("  ".join(f"{c:>18}" for c in r))
         print(f"end to end (markerless track, hpf 300+500, masks given, {args.frames} frames, incl. start-up): {e2e:.1f} frames/s")

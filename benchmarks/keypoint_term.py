@@ -12,10 +12,13 @@ of noise, 10 % dropouts, 5 % left/right swaps per pair and view (issue 23's figu
 in the BODY_25 layout (no head top, as OpenPose). The detections are drawn from a
 generator seeded by the sequence's name alone, so every setting and seed reads the same
 files. The sequence's own ``init_joints.csv`` starts every run, so that the runs differ
-only in the likelihood. Every setting (a JSON object of ``TrackConfig`` fields over the
+only in the likelihood; with ``--no-init`` the folder has none, and each run starts from
+the keypoints of its first frame, triangulated (what a user with a detector and no motion
+capture has). Every setting (a JSON object of ``TrackConfig`` fields over the
 defaults, on the four headline views) is tracked with each seed; a Markdown table gives
 per sequence the mean 3D error and the wrists' mean error of each setting (mean over the
-seeds), then the means over sequences and the evaluations per frame.
+seeds), then the means over sequences, the evaluations per frame and the first frame's
+mean joint error.
 """
 
 from __future__ import annotations
@@ -42,11 +45,13 @@ CORRUPTION = dict(noise=5.0, dropout=0.10, swap=0.05)
 """Issue 23's synthetic detector: 5 px of noise, 10 % dropouts, 5 % left/right swaps."""
 
 
-def with_keypoints(folder: Path, into: Path, frames: int | None) -> Path:
-    """``folder`` linked into ``into`` with synthetic keypoint files of its ground truth added."""
+def with_keypoints(folder: Path, into: Path, frames: int | None, init: bool = True) -> Path:
+    """``folder`` linked into ``into`` with synthetic keypoint files of its ground truth added
+    (and without its ``init_joints.csv`` unless ``init``)."""
     into.mkdir(parents=True, exist_ok=True)
+    leave = {"keypoints"} | (set() if init else {"init_joints.csv"})
     for entry in folder.iterdir():
-        if entry.name != "keypoints" and not (into / entry.name).exists():
+        if entry.name not in leave and not (into / entry.name).exists():
             (into / entry.name).symlink_to(entry.resolve())
     seq = open_sequence(into)
     gt_frames, truth = read_joints_csv(folder / "groundtruth.csv")
@@ -57,14 +62,14 @@ def with_keypoints(folder: Path, into: Path, frames: int | None) -> Path:
     return into
 
 
-def score(out: Path, folder: Path) -> tuple[float, float, float]:
-    """(mean 3D error, wrists' mean error, evaluations per frame) of a finished run."""
+def score(out: Path, folder: Path) -> tuple[float, float, float, float]:
+    """(mean 3D error, wrists' mean error, evaluations per frame, first frame's error) of a finished run."""
     frames, estimate = read_joints_csv(out / "joints3d.csv")
     gt_frames, truth = read_joints_csv(folder / "groundtruth.csv")
     index = {int(f): i for i, f in enumerate(gt_frames)}
     err = np.linalg.norm(estimate - truth[[index[int(f)] for f in frames]], axis=-1)  # (F, J)
     evaluations = np.load(out / "track.npz")["n_evaluations"]
-    return float(err.mean()), float(err[:, WRISTS].mean()), float(np.mean(evaluations))
+    return float(err.mean()), float(err[:, WRISTS].mean()), float(np.mean(evaluations)), float(err[0].mean())
 
 
 def sequences(args: argparse.Namespace) -> list[tuple[str, Path, tuple[str, ...]]]:
@@ -91,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=None, help="track only the first frames")
     parser.add_argument("--tuning", action="store_true", help="the tuning set (else the unseen family)")
     parser.add_argument("--family", action="store_true", help="every sequence of the unseen family")
+    parser.add_argument("--no-init", action="store_true",
+                        help="without init_joints.csv: the run starts from the triangulated keypoints")
     parser.add_argument("only", nargs="*", default=[], help="unseen sequences by name")
     args = parser.parse_args(argv)
     settings = [json.loads(s) for s in args.settings]
@@ -102,10 +109,10 @@ def main(argv: list[str] | None = None) -> int:
           f"{'all' if args.frames is None else args.frames} frames, keypoints {CORRUPTION}, {machine()}\n")
     head = " | ".join(f"{json.dumps(s)} mean / wrists mm" for s in settings)
     print(f"| sequence | {head} |\n|---|{'---|' * len(settings)}")
-    table = np.zeros((len(seqs), len(settings), 3))
+    table = np.zeros((len(seqs), len(settings), 4))
     with tempfile.TemporaryDirectory(prefix="markerless-kp-") as tmp:
         for i, (name, folder, views) in enumerate(seqs):
-            linked = with_keypoints(folder, Path(tmp) / name, args.frames)
+            linked = with_keypoints(folder, Path(tmp) / name, args.frames, init=not args.no_init)
             for k, extra in enumerate(settings):
                 runs = []
                 for seed in args.seeds:
@@ -114,11 +121,13 @@ def main(argv: list[str] | None = None) -> int:
                     track_sequence(linked, out, config)
                     runs.append(score(out, folder))
                 table[i, k] = np.mean(runs, axis=0)
-            cells = " | ".join(f"{m:.1f} / {w:.1f}" for m, w, _ in table[i])
+            cells = " | ".join(f"{m:.1f} / {w:.1f}" for m, w, *_ in table[i])
             print(f"| {name} | {cells} |", flush=True)
     mean = table.mean(axis=0)
-    print(f"| **mean** | {' | '.join(f'**{m:.1f} / {w:.1f}**' for m, w, _ in mean)} |")
-    print(f"| evaluations per frame | {' | '.join(f'{e:.0f}' for *_, e in mean)} |")
+    print(f"| **mean** | {' | '.join(f'**{m:.1f} / {w:.1f}**' for m, w, *_ in mean)} |")
+    print(f"| evaluations per frame | {' | '.join(f'{e:.0f}' for _, _, e, _ in mean)} |")
+    print(f"| first frame, mean (max) over sequences | "
+          f"{' | '.join(f'{a:.1f} ({b:.1f})' for a, b in zip(mean[:, 3], table[:, :, 3].max(axis=0)))} |")
     return 0
 
 

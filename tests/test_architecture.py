@@ -26,7 +26,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
                "markerless.cuda_kernels", "markerless.likelihood", "markerless.filters", "markerless.mocap",
                "markerless.synth", "markerless.metrics", "markerless.export", "markerless.viz", "markerless.report",
                "markerless.rerun_log", "markerless.triangulate", "markerless.confidence", "markerless.initialise",
-               "markerless.shape", "markerless.recovery"),
+               "markerless.shape", "markerless.recovery", "markerless.threads"),
     "runner": ("markerless.config", "markerless.scene", "markerless.first_pose", "markerless.track",
                "markerless.evaluate", "markerless.smooth", "markerless.batch"),
     "interface": ("markerless.cli",),

@@ -169,6 +169,9 @@ class TrackConfig:
         before=0.0)
     device: str = setting("cpu", "Where the likelihood runs; cuda needs an NVIDIA GPU and markerless[cuda] (without "
                           "a GPU it warns and runs on the CPU).", choices(DEVICES), cli="--device")
+    threads: int = setting(0, "Threads of the numba kernels (0: every core, and one while another program keeps "
+                           "them busy: markerless.threads). Results do not depend on it.", NON_NEGATIVE,
+                           cli="--threads")
     checkpoint_every: int = setting(25, "Frames between checkpoints.", COUNT, cli="--checkpoint-every")
     recover: bool = setting(True, "Notice a lost track (its log-likelihood far below its running level, or its "
                             "joints off the silhouettes) and search the frame for the person again "

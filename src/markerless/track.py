@@ -47,6 +47,7 @@ from markerless.observe import KeypointFrame, frame_keypoints, iter_observations
 from markerless.initialise import prior_states
 from markerless.recovery import LostDetector, joints_off_silhouettes, recover
 from markerless.shape import fit_radii
+from markerless.threads import ThreadGovernor
 from markerless.scene import learn_plates, near_model, read_plates
 
 
@@ -419,6 +420,8 @@ def track_sequence(
         raise InputError(f"unknown cameras {unknown}; the sequence has {list(sequence.camera_names)}",
                          path=sequence.calibration_path, field="views")
     rig = sequence.rig.subset(list(views))
+    threads = ThreadGovernor(fixed=config.threads)  # all cores, or one while another program keeps them busy
+    threads.update(0)
     pose = first_pose(sequence, config, tuple(views))
     if pose.source != "file" and say is not None:
         where = "no init_joints.csv" if sequence.init_joints_path is None else \
@@ -458,13 +461,14 @@ def track_sequence(
     if started is not None:
         started(config.start + done, stop)
     keep = done if done else None
-    with JointsCsvWriter(out / "joints3d.csv", keep_rows=keep) as jcsv, \
+    with threads, JointsCsvWriter(out / "joints3d.csv", keep_rows=keep) as jcsv, \
             CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names], keep_rows=keep) as acsv, \
             CsvRowWriter(out / "joint_spread.csv", ["frame", *JOINT_NAMES], keep_rows=keep,
                          allow_nonfinite=True) as scsv:  # NaN: no state with a finite likelihood
         observations = iter_observations(sequence, config.observe_params, views, config.start + done, stop, plates)
         previous = np.asarray(recorder.lists["states"][-1]) if done else state0
         for f, obs in prefetch(observations):  # the next frame is read while this one is tracked
+            threads.update(f - config.start)
             obs = near_model(obs, model, previous, rig, config)  # drop foreground far from the body
             if config.keypoints:
                 obs.keypoints = read_keypoints(f, previous)

@@ -1,0 +1,92 @@
+"""How many threads the numba kernels use: every core this process may run on, or one when others keep them busy.
+
+numba's parallel regions (``prange``) hand their work to one thread per core and
+wait for the slowest. When another program keeps a core busy, the thread that
+landed there is descheduled and the whole region waits for it: on the 2-core
+development machine an empty region goes from 5 µs to several ms beside one
+CPU-bound process, and tracking slows by more than half (issue 24). One thread
+then does better, on the core that is free.
+
+:class:`ThreadGovernor` chooses between the two while a run goes: every
+``every`` frames it times an empty parallel region with all the cores
+(:func:`region_seconds`, the median of a few) and keeps them only if the region
+is quick (under :data:`CONTENDED_S`); else one thread. The kernels compute each
+particle on its own, in one thread, so the thread count never changes a result.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numba as nb
+import numpy as np
+
+__all__ = ["CONTENDED_S", "ThreadGovernor", "available_cores", "region_seconds"]
+
+CONTENDED_S = 1e-3
+"""An empty parallel region slower than this (seconds) means a core is taken by another program."""
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity), at most numba's thread pool."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cores, nb.config.NUMBA_NUM_THREADS))
+
+
+@nb.njit(parallel=True, cache=True)
+def _empty_region(out: np.ndarray) -> None:
+    for i in nb.prange(out.shape[0]):
+        out[i] = i
+
+
+def region_seconds(threads: int, repeats: int = 5) -> float:
+    """The median time of an empty parallel region over ``threads`` threads, seconds."""
+    previous = nb.get_num_threads()
+    nb.set_num_threads(threads)
+    out = np.empty(threads * 4)
+    times = []
+    try:
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            _empty_region(out)
+            times.append(time.perf_counter() - t0)
+    finally:
+        nb.set_num_threads(previous)
+    return float(np.median(times))
+
+
+class ThreadGovernor:
+    """Sets numba's thread count for the frames ahead: ``governor.update(frame_index)`` once per frame.
+
+    A context manager: on leaving, the count is what it was when the governor was made::
+
+        with ThreadGovernor() as threads:
+            for i, frame in enumerate(frames):
+                threads.update(i)
+                ...
+    """
+
+    def __init__(self, every: int = 25, fixed: int = 0) -> None:
+        """every: frames between choices (0: never); fixed: a thread count to keep instead (0: choose)."""
+        self.every, self.cores = every, available_cores()
+        self._entered = nb.get_num_threads()
+        if fixed:
+            self.every = 0
+            nb.set_num_threads(min(fixed, nb.config.NUMBA_NUM_THREADS))
+        else:
+            _empty_region(np.empty(1))  # compiled (or loaded) before the first timing
+
+    def __enter__(self) -> ThreadGovernor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        nb.set_num_threads(self._entered)
+
+    def update(self, index: int) -> int:
+        """The thread count from now on, chosen again every ``every``-th call (index 0 included;
+        ``every`` 0: never, the count stays)."""
+        if self.cores > 1 and self.every and index % self.every == 0:
+            quick = region_seconds(self.cores) < CONTENDED_S
+            nb.set_num_threads(self.cores if quick else 1)
+        return nb.get_num_threads()
