@@ -14,7 +14,7 @@ generator seeded by the sequence's name alone, so every setting and seed reads t
 files. The sequence's own ``init_joints.csv`` starts every run, so that the runs differ
 only in the likelihood; with ``--no-init`` the folder has none, and each run starts from
 the keypoints of its first frame, triangulated (what a user with a detector and no motion
-capture has). Every setting (a JSON object of ``TrackConfig`` fields over the
+capture has), and a last column gives those triangulated joints' error. Every setting (a JSON object of ``TrackConfig`` fields over the
 defaults, on the four headline views) is tracked with each seed; a Markdown table gives
 per sequence the mean 3D error and the wrists' mean error of each setting (mean over the
 seeds), then the means over sequences, the evaluations per frame and the first frame's
@@ -72,6 +72,16 @@ def score(out: Path, folder: Path) -> tuple[float, float, float, float]:
     return float(err.mean()), float(err[:, WRISTS].mean()), float(np.mean(evaluations)), float(err[0].mean())
 
 
+def triangulated_error(linked: Path, folder: Path, views: tuple[str, ...]) -> float:
+    """Mean error (mm) of the joints triangulated from the first frame's keypoints, against the truth,
+    over the joints found (BODY_25 has no head top)."""
+    from markerless.triangulate import triangulate_sequence_frame
+
+    tri = triangulate_sequence_frame(open_sequence(linked), 0, list(views))
+    _, truth = read_joints_csv(folder / "groundtruth.csv")
+    return float(np.nanmean(np.linalg.norm(tri.joints - truth[0], axis=1)))
+
+
 def sequences(args: argparse.Namespace) -> list[tuple[str, Path, tuple[str, ...]]]:
     """(name, folder, views) of the sequences asked for."""
     if args.tuning:
@@ -108,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'tuning set' if args.tuning else 'unseen family'}, seeds {args.seeds}, "
           f"{'all' if args.frames is None else args.frames} frames, keypoints {CORRUPTION}, {machine()}\n")
     head = " | ".join(f"{json.dumps(s)} mean / wrists mm" for s in settings)
-    print(f"| sequence | {head} |\n|---|{'---|' * len(settings)}")
+    extra = " triangulated frame 0, mm |" if args.no_init else ""
+    print(f"| sequence | {head} |{extra}\n|---|{'---|' * (len(settings) + bool(extra))}")
     table = np.zeros((len(seqs), len(settings), 4))
     with tempfile.TemporaryDirectory(prefix="markerless-kp-") as tmp:
         for i, (name, folder, views) in enumerate(seqs):
@@ -122,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
                     runs.append(score(out, folder))
                 table[i, k] = np.mean(runs, axis=0)
             cells = " | ".join(f"{m:.1f} / {w:.1f}" for m, w, *_ in table[i])
-            print(f"| {name} | {cells} |", flush=True)
+            tri = f" {triangulated_error(linked, folder, views):.1f} |" if args.no_init else ""
+            print(f"| {name} | {cells} |{tri}", flush=True)
     mean = table.mean(axis=0)
     print(f"| **mean** | {' | '.join(f'**{m:.1f} / {w:.1f}**' for m, w, *_ in mean)} |")
     print(f"| evaluations per frame | {' | '.join(f'{e:.0f}' for _, _, e, _ in mean)} |")
