@@ -727,6 +727,8 @@ BAD_SEQUENCES = {  # what is broken -> (edit, extra options, words the one-line 
                    (s / "keypoints" / "C1" / "C1_000000000001_keypoints.json").write_text('{"people": []}'),
                    (s / "keypoints" / "C1" / "C1_1.json").write_text('{"people": []}')), [],
         "camera 'C1', frame 1: frame 1 has two files"),
+    "--keypoints without keypoint files": (None, ["--keypoints"], "seq/keypoints, field 'keypoints': --keypoints: "
+                                           "none of the cameras ['C1', 'C2'] has a keypoints/<cam>/ folder"),
     "run.toml coarse not an integer": (
         lambda s: (s / "run.toml").write_text(_RUN.replace("coarse = 300", "coarse = 'many'")),
         ["--config", "{seq}/run.toml"], "run.toml, field 'config.coarse': must be an integer, got 'many'"),

@@ -140,10 +140,9 @@ def body_shape(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, 
     return model.with_sizes(radius_scale=factor), factor
 
 
-def keypoint_reader(sequence: Sequence, views: tuple[str, ...], model: BodyModel, rig
-                    ) -> Callable[[int, np.ndarray], KeypointFrame]:
-    """``read(frame, previous state (D,)) -> KeypointFrame``: each view's detections at the frame, one
-    person per view, the one nearest the previous estimate (:mod:`markerless.observe.keypoints`).
+def keypoint_reader(sequence: Sequence, views: tuple[str, ...], rig) -> Callable[[int, np.ndarray], KeypointFrame]:
+    """``read(frame, previous estimate's joints (J, 3)) -> KeypointFrame``: each view's detections at the
+    frame, one person per view, the one nearest the previous estimate (:mod:`markerless.observe.keypoints`).
 
     Raises
     ------
@@ -156,10 +155,9 @@ def keypoint_reader(sequence: Sequence, views: tuple[str, ...], model: BodyModel
                          "keypoint files (markerless.io.keypoints)", path=sequence.root / "keypoints",
                          field="keypoints")
 
-    def read(frame: int, previous: np.ndarray) -> KeypointFrame:
+    def read(frame: int, joints: np.ndarray) -> KeypointFrame:
         detections = [sequence.read_keypoints(v, frame) if v in have else None for v in views]
-        reference = rig.project(joint_positions(model, previous[None])[0])  # (V, J, 2)
-        return frame_keypoints(detections, reference)
+        return frame_keypoints(detections, rig.project(joints))  # reference (V, J, 2)
 
     return read
 
@@ -420,6 +418,7 @@ def track_sequence(
         raise InputError(f"unknown cameras {unknown}; the sequence has {list(sequence.camera_names)}",
                          path=sequence.calibration_path, field="views")
     rig = sequence.rig.subset(list(views))
+    read_keypoints = keypoint_reader(sequence, tuple(views), rig) if config.keypoints else None
     threads = ThreadGovernor(fixed=config.threads)  # all cores, or one while another program keeps them busy
     threads.update(0)
     pose = first_pose(sequence, config, tuple(views))
@@ -449,7 +448,6 @@ def track_sequence(
     fitted = np.where(np.isnan(pose.joints), joint_positions(model, state0[None])[0], pose.joints)
     write_init(out / "first_pose.csv", replace(pose, joints=fitted))  # what the run started from
     recovery = _Recovery(config, model, rig, state0)
-    read_keypoints = keypoint_reader(sequence, tuple(views), model, rig) if config.keypoints else None
     if resuming:
         rng = _resume(out, config, recorder, flt, recovery)
     else:
@@ -471,7 +469,7 @@ def track_sequence(
             threads.update(f - config.start)
             obs = near_model(obs, model, previous, rig, config)  # drop foreground far from the body
             if config.keypoints:
-                obs.keypoints = read_keypoints(f, previous)
+                obs.keypoints = read_keypoints(f, joint_positions(model, previous[None])[0])
             empty = int((~obs.masks.any(axis=(1, 2))).sum())  # views where the person is not seen
             t0 = time.perf_counter()
             score = FrameScore(likelihood, obs)
