@@ -56,7 +56,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from markerless.body import BodyModel, segment_endpoints
+from markerless.body import BodyModel, joint_positions, segment_endpoints
 from markerless.body.kernels import part_poses_fast
 from markerless.cameras import Rig
 from markerless.observe import KeypointFrame, Observation
@@ -199,8 +199,6 @@ def keypoint_terms(model: BodyModel, rig: Rig, states: np.ndarray, keypoints: Ke
     A joint behind a camera is as far as can be: its penalty is that of a miss
     by 10⁴ σ_k.
     """
-    from markerless.body import joint_positions
-
     joints = joint_positions(model, states)  # (N, J, 3)
     proj = rig.project(joints)  # (V, N, J, 2)
     d2 = ((proj - keypoints.uv[:, None]) ** 2).sum(axis=-1) / settings.sigma_k**2  # (V, N, J)

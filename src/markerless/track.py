@@ -406,8 +406,19 @@ def track_sequence(
     shown from there on never stands empty above a message about bad input.
     ``say(text)`` is told what the run decided on its own (a first pose found from
     the images, because ``init_joints.csv`` has no row for the start frame).
+
+    numba's kernels run on every core, or on one while another program keeps the
+    cores busy (:class:`markerless.threads.ThreadGovernor`; ``config.threads`` fixes
+    the count); the count is restored on return.
     """
-    seq_path, out = Path(seq_path), Path(out)
+    with ThreadGovernor(fixed=config.threads) as threads:
+        return _track(Path(seq_path), Path(out), config, progress, resume, collectors, started, overwrite, say,
+                      threads)
+
+
+def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: bool, collectors, started,
+           overwrite: bool, say, threads: ThreadGovernor) -> TrackResult:
+    """:func:`track_sequence`'s work, its threads chosen by ``threads`` (at the start and as frames go)."""
     sequence = open_sequence(seq_path)
     if config.start >= sequence.n_frames:
         raise InputError(f"start = {config.start} is past the end: the sequence has {sequence.n_frames} frames "
@@ -419,7 +430,6 @@ def track_sequence(
                          path=sequence.calibration_path, field="views")
     rig = sequence.rig.subset(list(views))
     read_keypoints = keypoint_reader(sequence, tuple(views), rig) if config.keypoints else None
-    threads = ThreadGovernor(fixed=config.threads)  # all cores, or one while another program keeps them busy
     threads.update(0)
     pose = first_pose(sequence, config, tuple(views))
     if pose.source != "file" and say is not None:
@@ -459,7 +469,7 @@ def track_sequence(
     if started is not None:
         started(config.start + done, stop)
     keep = done if done else None
-    with threads, JointsCsvWriter(out / "joints3d.csv", keep_rows=keep) as jcsv, \
+    with JointsCsvWriter(out / "joints3d.csv", keep_rows=keep) as jcsv, \
             CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names], keep_rows=keep) as acsv, \
             CsvRowWriter(out / "joint_spread.csv", ["frame", *JOINT_NAMES], keep_rows=keep,
                          allow_nonfinite=True) as scsv:  # NaN: no state with a finite likelihood

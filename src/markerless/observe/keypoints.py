@@ -39,11 +39,6 @@ class KeypointFrame:
     uv: NDArray[np.float64]
     conf: NDArray[np.float64]
 
-    @property
-    def n_detected(self) -> int:
-        """Detections with a confidence above 0, over all views."""
-        return int((self.conf > 0).sum())
-
 
 def choose_person(uv: NDArray[np.float64], conf: NDArray[np.float64], reference: NDArray[np.float64] | None
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
