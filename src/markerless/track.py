@@ -436,7 +436,9 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
         where = "no init_joints.csv" if sequence.init_joints_path is None else \
             f"init_joints.csv has no row for frame {config.start}"
         if pose.source == "keypoints":
-            say(f"{where}: the first pose is triangulated from keypoints/ (mean confidence {pose.confidence:.2f})")
+            hint = "" if config.keypoints else "; --keypoints scores every frame against them too"
+            say(f"{where}: the first pose is triangulated from keypoints/ (mean confidence {pose.confidence:.2f})"
+                f"{hint}")
         else:
             doubt = "; the heading is ambiguous, check OUT/first_pose.csv" if pose.ambiguous else ""
             say(f"{where}: found the first pose from the images (markerless init), silhouette agreement "
