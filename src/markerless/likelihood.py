@@ -30,7 +30,7 @@ Both may also read a user's 2D keypoint detections, where a run asks for them
 person's 15 joints per view into the observation). The keypoint term
 (:func:`keypoint_terms`) scores each state's projected joints against them,
 weighted by the detector's confidence, with a robust (Cauchy) penalty, so that a
-wrong or swapped detection costs little more than a missing one:
+wrong or swapped detection costs the logarithm of its distance, not its square:
 
     log p_k(Z | X) = −½ w Σ_v (1/J) Σ_j c_vj log(1 + ‖π_v(X_j) − z_vj‖² / σ_k²)
 
