@@ -54,7 +54,7 @@ __all__ = ["PLATE_MAX", "PLATE_MIN", "foreground_u8", "ratio_table", "subsample_
 # No fastmath: contraction into fused multiply-adds or reassociation would change the
 # float32 results, and with them the pixels at the thresholds.
 _KERNEL = dict(cache=True, nogil=True)
-_INLINE = dict(cache=True, nogil=True, inline="always")
+_HELPER = dict(cache=True, nogil=True)  # called by the kernels; LLVM inlines it (numba's inlining only compiles slower)
 
 PLATE_MIN = 16
 PLATE_MAX = 250
@@ -85,14 +85,14 @@ def ratio_table() -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------- per pixel
 
 
-@nb.njit(**_INLINE)
+@nb.njit(**_HELPER)
 def _distance(i0, i1, i2, b0, b1, b2):
     """Colour distance ``d = |I - B|`` (float32)."""
     d0, d1, d2 = i0 - b0, i1 - b1, i2 - b2
     return np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
 
 
-@nb.njit(**_INLINE)
+@nb.njit(**_HELPER)
 def _is_foreground(i0, i1, i2, b0, b1, b2, color_threshold, chroma_floor, chroma_ratio,
                    shadow_min, highlight_max):
     """Horprasert's test of one pixel, colour I against gain-corrected plate B (all float32).
@@ -151,7 +151,7 @@ def foreground_u8(image, plate, gain, color_threshold, chroma_floor, chroma_rati
 # --------------------------------------------------------------------------- gain
 
 
-@nb.njit(**_INLINE)
+@nb.njit(**_HELPER)
 def _median_of_counts(counts, n, value):
     """``np.median`` of n values given as counts per rank, (R,) int32 (float32; n >= 1)."""
     k_lo, k_hi = (n - 1) // 2, n // 2  # 0-based ranks of the two middle values (equal if n odd)
@@ -166,7 +166,7 @@ def _median_of_counts(counts, n, value):
     return np.float32(1.0)  # not reached for n >= 1
 
 
-@nb.njit(**_INLINE)
+@nb.njit(**_HELPER)
 def _gain_pass(image, plate, stride, prior, color_threshold, rank, value, counts):
     """Per-channel median of I / B on the stride grid, over plate values in 16..250.
 

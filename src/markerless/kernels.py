@@ -4,7 +4,7 @@ These compute exactly what the numpy reference path computes
 (:mod:`markerless.outline`, :mod:`markerless.likelihood`) — the tests compare
 the two to 1e-9 — but one particle at a time inside a ``prange`` loop, with no
 temporary arrays: a particle's part poses (the forward kinematics of
-:mod:`markerless.body.kernels`, inlined), every projected sample point and
+:mod:`markerless.body.kernels`), every projected sample point and
 every map lookup live in registers and small per-thread buffers. Particles are
 independent, so the result does not depend on the number of threads.
 
@@ -174,8 +174,8 @@ def _view_terms(v, Rg, c0, segments, radii, depth_ratios, Rv, tv, Kv, dist, samp
     at s along the axis, q · radius across it (edge points 2p and 2p + 1 on either
     side, then the region points); the rest of the arrays are scratch. The CPU
     kernel and the GPU kernel (:mod:`markerless.cuda_kernels`) both run this code.
-    (Some scratch comes packed, ``ends (2, 3)`` and ``points (5, S)``: CPython passes
-    30 arguments or more as ``*args``, which numba cannot inline.)
+    (Some scratch comes packed, ``ends (2, 3)`` and ``points (5, S)``, to keep the
+    helper under 30 arguments, which CPython would pass as ``*args``.)
     """
     cs, ce = ends[0], ends[1]
     sx, sy, sz, su, sw = points[0], points[1], points[2], points[3], points[4]

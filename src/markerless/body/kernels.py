@@ -7,7 +7,7 @@ States are independent, so the result does not depend on the number of threads.
 
 The body model comes as plain arrays (:func:`model_arrays`), so the kernels know
 nothing of the Python classes, and :func:`_fk_one` (one state's part poses) is
-inlined into every kernel that needs them: the likelihood's
+called by every kernel that needs them: the likelihood's
 (:mod:`markerless.kernels`) and, compiled for CUDA, the GPU's
 (:mod:`markerless.cuda_kernels`).
 
@@ -35,8 +35,10 @@ if TYPE_CHECKING:
 FASTMATH = {"nnan", "ninf", "nsz", "arcp", "afn", "contract"}
 PARALLEL = dict(parallel=True, cache=True, fastmath=FASTMATH)
 """numba options of a kernel over a batch (``prange`` over its rows)."""
-SERIAL = dict(cache=True, inline="always", fastmath=FASTMATH)
-"""numba options of a helper that a kernel inlines."""
+SERIAL = dict(cache=True, fastmath=FASTMATH)
+"""numba options of a helper that a kernel calls. Not ``inline="always"``: numba's own inlining
+doubled the first run's compilation (32 s against 15 s for a 5-frame track) for the same speed
+and bit for bit the same results; LLVM inlines the helpers anyway."""
 
 
 def model_arrays(model: BodyModel) -> tuple[np.ndarray, ...]:
