@@ -14,8 +14,9 @@ generator seeded by the sequence's name alone, so every setting and seed reads t
 files. The sequence's own ``init_joints.csv`` starts every run, so that the runs differ
 only in the likelihood; with ``--no-init`` the folder has none, and each run starts from
 the keypoints of its first frame, triangulated (what a user with a detector and no motion
-capture has), and a last column gives those triangulated joints' error. Every setting (a JSON object of ``TrackConfig`` fields over the
-defaults, on the four headline views) is tracked with each seed; a Markdown table gives
+capture has), and a last column gives those triangulated joints' error. Every setting (a
+JSON object of ``TrackConfig`` fields over the defaults, on the four headline views) is
+tracked with each seed; a Markdown table gives
 per sequence the mean 3D error and the wrists' mean error of each setting (mean over the
 seeds), then the means over sequences, the evaluations per frame and the first frame's
 mean joint error.

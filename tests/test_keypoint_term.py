@@ -78,7 +78,9 @@ def test_missing_detections_and_swaps_cost_nothing_and_little(model, rig, state)
     missing = KeypointFrame(uv=kp.uv.copy(), conf=kp.conf.copy())
     missing.conf[:, wrist] = 0.0
     missing.uv[:, wrist] = np.nan
-    assert keypoint_terms(model, rig, state[None], missing, SETTINGS).sum() == pytest.approx(0.0, abs=1e-12)
+    # the wrist moved: unseen it costs nothing, seen it costs
+    assert keypoint_terms(model, rig, x, missing, SETTINGS).sum() == pytest.approx(0.0, abs=1e-12)
+    assert keypoint_terms(model, rig, x, kp, SETTINGS).sum() < 0
     # a swapped wrist pair in one view costs the log of its distance, not its square (Cauchy)
     swapped = KeypointFrame(uv=kp.uv.copy(), conf=kp.conf)
     pair = [JOINT_INDEX["l_wrist"], JOINT_INDEX["r_wrist"]]
