@@ -8,13 +8,14 @@ import cv2
 import numpy as np
 import pytest
 
-from markerless.body import load_preset, part_poses
+from markerless.body import joint_positions, load_preset, part_poses
 from markerless.cameras import Rig, default_rig
 from markerless.likelihood import (
     EdgeRegionLikelihood,
     LikelihoodSettings,
     SilhouetteLikelihood,
     bilinear,
+    compile_kernels,
     foreground_hits,
     foreground_samples,
 )
@@ -261,3 +262,18 @@ def test_views_of_different_sizes_score_as_each_view_alone(model, true_state, cl
     want = sum(foreground_hits(rig.subset([cam.name]), own[v][None], part_poses(model, states)[1])
                for v, cam in enumerate(rig))
     np.testing.assert_array_equal(hits, want)
+
+
+def test_compile_kernels_compiles_what_a_run_calls(model, rig, obs, true_state):
+    from markerless import kernels
+    from markerless.body import kernels as body_kernels
+
+    compile_kernels()
+    dispatchers = (kernels.likelihood_parts, body_kernels.joint_positions, body_kernels.part_poses)
+    before = [len(d.signatures) for d in dispatchers]
+    assert all(n >= 1 for n in before)
+    x = np.repeat(true_state[None], 5, axis=0)
+    for cls in (EdgeRegionLikelihood, SilhouetteLikelihood):  # another rig, image size and batch
+        cls(model, rig)(x, obs)
+    joint_positions(model, x)
+    assert [len(d.signatures) for d in dispatchers] == before  # nothing new compiled

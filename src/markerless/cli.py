@@ -276,16 +276,29 @@ def _comma_list(text: str | None) -> tuple[str, ...]:
     return () if not text else tuple(v.strip() for v in text.split(",") if v.strip())
 
 
+COMPILED_S = 3.0
+"""Kernels loaded in more than this many seconds were compiled: the command says so."""
+
+
 def _run_track(seq: Path, out: Path, config: TrackConfig, label: str, resume: bool = False,
                collectors=(), overwrite: bool = False) -> tuple[int, int | None]:
     """Track with a progress bar showing frames, fps and the current log-likelihood.
 
     The bar appears once the run is set up (the sequence opened and checked), so
-    bad input ends the command before any bar is drawn. Returns (frames tracked,
-    frames the run was asked for; None if it never started).
+    bad input ends the command before any bar is drawn. The kernels are compiled or
+    loaded before it (:func:`markerless.likelihood.compile_kernels`), so that the
+    first run after an install says how long it compiled and its first frame's
+    time is tracking alone. Returns (frames tracked, frames the run was asked for;
+    None if it never started).
     """
+    from markerless.likelihood import compile_kernels
     from markerless.track import track_sequence
 
+    with err_console.status("loading the numba kernels (compiled once after an install)"):
+        seconds = compile_kernels()
+    if seconds > COMPILED_S:
+        err_console.print(f"compiled the numba kernels in {seconds:.0f} s (once after an install; later runs load "
+                          "them from numba's cache)", highlight=False)
     progress = Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("frames"),
         TextColumn("{task.fields[fps]:>6.1f} fps  log L {task.fields[ll]:>8.3f}"), TimeElapsedColumn(),

@@ -375,6 +375,37 @@ def gpu_available() -> bool:
     return cuda_kernels.available()
 
 
+def compile_kernels() -> float:
+    """Compile, or load from numba's cache, the kernels a run calls: seconds taken.
+
+    They are called once on a small frame (the default body, one view of the default rig): the
+    likelihood, the joints, the part poses and the thread governor's probe, with the
+    argument types a run passes. A fresh install compiles them on its first run
+    (about 17 s on the development machine, docs/performance.md); called first, that
+    time is spent here, apart from tracking. Later, loading them takes a fraction of
+    a second.
+    """
+    import time
+
+    from markerless.body import load_preset
+    from markerless.cameras import default_rig
+    from markerless.observe import observe_frame
+    from markerless.outline import render_silhouettes
+    from markerless.threads import ThreadGovernor
+
+    t0 = time.perf_counter()
+    model = load_preset("default")
+    x = model.rest_state()[None]
+    x[0, model.dof_index("root_tz")] = 950.0
+    rig = default_rig(1)
+    obs = observe_frame(render_silhouettes(model, x[0], rig))
+    SilhouetteLikelihood(model, rig)(x, obs)
+    joint_positions(model, x)
+    part_poses_fast(model, x)
+    ThreadGovernor()
+    return time.perf_counter() - t0
+
+
 def make_likelihood(name: str, model: BodyModel, rig: Rig, settings: LikelihoodSettings = LikelihoodSettings(),
                     device: str = "cpu") -> EdgeRegionLikelihood:
     """The likelihood ``name`` (a key of :data:`LIKELIHOODS`) on ``device`` ("cpu" or "cuda").
