@@ -90,10 +90,24 @@ def unseen_names(names: list[str], family: bool) -> list[str]:
     return names
 
 
-def without_init(folder: Path, into: Path) -> Path:
-    """``folder`` as a folder of links in ``into``, less its ``init_joints.csv``: a user's recording."""
+def linked_copy(folder: Path, into: Path, leave: tuple[str, ...] = ()) -> Path:
+    """``folder`` as a folder of links in ``into``, less the entries named in ``leave``."""
     into.mkdir(parents=True, exist_ok=True)
     for entry in folder.iterdir():
-        if entry.name != "init_joints.csv" and not (into / entry.name).exists():
+        if entry.name not in leave and not (into / entry.name).exists():
             (into / entry.name).symlink_to(entry.resolve())
     return into
+
+
+def without_init(folder: Path, into: Path) -> Path:
+    """``folder`` as a folder of links in ``into``, less its ``init_joints.csv``: a user's recording."""
+    return linked_copy(folder, into, leave=("init_joints.csv",))
+
+
+def truth_errors(folder: Path, frames, joints: np.ndarray) -> np.ndarray:
+    """(F, J) mm: ``joints`` (F, J, 3) of ``frames`` (F,) against ``folder/groundtruth.csv``, frame by frame."""
+    from markerless.io.joints_csv import read_joints_csv
+
+    gt_frames, truth = read_joints_csv(Path(folder) / "groundtruth.csv")
+    index = {int(f): i for i, f in enumerate(gt_frames)}
+    return np.linalg.norm(np.asarray(joints) - truth[[index[int(f)] for f in frames]], axis=-1)

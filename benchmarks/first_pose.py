@@ -36,7 +36,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one
 
 import numpy as np  # noqa: E402
 
-from _common import unseen_names, without_init  # noqa: E402
+from _common import truth_errors, unseen_names, without_init  # noqa: E402
 from make_sequences import cache_root, code_hash  # noqa: E402
 
 HEADLINE = ("C1", "C2", "C3", "C4")
@@ -47,7 +47,6 @@ TAIL = 20
 def run_one(job: tuple[str, int, str, int]) -> dict:
     """The first pose and the two tracks of one (sequence, seed), as JSON data."""
     from markerless.first_pose import find_first_pose, search_seed
-    from markerless.io.joints_csv import read_joints_csv
     from markerless.io.sequence import open_sequence
     from markerless.track import TrackConfig, track_sequence
 
@@ -55,15 +54,12 @@ def run_one(job: tuple[str, int, str, int]) -> dict:
     done = out / "result.json"
     if done.is_file():
         return json.loads(done.read_text())
-    gt_frames, truth = read_joints_csv(folder / "groundtruth.csv")
-    index = {int(f): i for i, f in enumerate(gt_frames)}
     config = TrackConfig(seed=seed, views=HEADLINE, stop=n_frames or None)
     pose, _, _ = find_first_pose(open_sequence(folder), 0, HEADLINE, config, search_seed(seed))
-    init_error = float(np.linalg.norm(pose.joints - truth[index[0]], axis=-1).mean())
+    init_error = float(truth_errors(folder, [0], pose.joints[None]).mean())
 
     def tail_error(run) -> float:
-        err = np.linalg.norm(run.joints3d - truth[[index[int(f)] for f in run.frames]], axis=-1).mean(axis=1)
-        return float(err[-TAIL:].mean())
+        return float(truth_errors(folder, run.frames, run.joints3d)[-TAIL:].mean())
 
     record = {"sequence": folder.name, "seed": seed, "init_error_mm": init_error,
               "agreement": float(pose.confidence), "ambiguous": bool(pose.ambiguous),

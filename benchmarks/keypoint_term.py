@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import machine, unseen_names
+from _common import linked_copy, machine, truth_errors, unseen_names
 from markerless.io.joints_csv import read_joints_csv
 from markerless.io.sequence import open_sequence
 from markerless.joints import JOINT_INDEX
@@ -49,11 +49,7 @@ CORRUPTION = dict(noise=5.0, dropout=0.10, swap=0.05)
 def with_keypoints(folder: Path, into: Path, frames: int | None, init: bool = True) -> Path:
     """``folder`` linked into ``into`` with synthetic keypoint files of its ground truth added
     (and without its ``init_joints.csv`` unless ``init``)."""
-    into.mkdir(parents=True, exist_ok=True)
-    leave = {"keypoints"} | (set() if init else {"init_joints.csv"})
-    for entry in folder.iterdir():
-        if entry.name not in leave and not (into / entry.name).exists():
-            (into / entry.name).symlink_to(entry.resolve())
+    linked_copy(folder, into, leave=("keypoints",) if init else ("keypoints", "init_joints.csv"))
     seq = open_sequence(into)
     gt_frames, truth = read_joints_csv(folder / "groundtruth.csv")
     n = len(gt_frames) if frames is None else min(frames, len(gt_frames))
@@ -65,10 +61,7 @@ def with_keypoints(folder: Path, into: Path, frames: int | None, init: bool = Tr
 
 def score(out: Path, folder: Path) -> tuple[float, float, float, float]:
     """(mean 3D error, wrists' mean error, evaluations per frame, first frame's error) of a finished run."""
-    frames, estimate = read_joints_csv(out / "joints3d.csv")
-    gt_frames, truth = read_joints_csv(folder / "groundtruth.csv")
-    index = {int(f): i for i, f in enumerate(gt_frames)}
-    err = np.linalg.norm(estimate - truth[[index[int(f)] for f in frames]], axis=-1)  # (F, J)
+    err = truth_errors(folder, *read_joints_csv(out / "joints3d.csv"))  # (F, J)
     evaluations = np.load(out / "track.npz")["n_evaluations"]
     return float(err.mean()), float(err[:, WRISTS].mean()), float(np.mean(evaluations)), float(err[0].mean())
 
@@ -79,8 +72,7 @@ def triangulated_error(linked: Path, folder: Path, views: tuple[str, ...]) -> fl
     from markerless.triangulate import triangulate_sequence_frame
 
     tri = triangulate_sequence_frame(open_sequence(linked), 0, list(views))
-    _, truth = read_joints_csv(folder / "groundtruth.csv")
-    return float(np.nanmean(np.linalg.norm(tri.joints - truth[0], axis=1)))
+    return float(np.nanmean(truth_errors(folder, [0], tri.joints[None])))
 
 
 def sequences(args: argparse.Namespace) -> list[tuple[str, Path, tuple[str, ...]]]:

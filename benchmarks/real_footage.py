@@ -29,7 +29,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one
 
 import numpy as np  # noqa: E402
 
-from _common import unseen_names  # noqa: E402
+from _common import truth_errors, unseen_names  # noqa: E402
 from make_sequences import cache_root, code_hash  # noqa: E402
 
 HEADLINE = ("C1", "C2", "C3", "C4")
@@ -40,7 +40,6 @@ def run_one(job: tuple[str, int, str, dict]) -> dict:
     import cv2
     from scipy.stats import spearmanr
 
-    from markerless.io.joints_csv import read_joints_csv
     from markerless.observe import mask_iou
     from markerless.track import TrackConfig, track_sequence
 
@@ -57,9 +56,7 @@ def run_one(job: tuple[str, int, str, dict]) -> dict:
 
     result = track_sequence(folder, out, TrackConfig(**{**settings, "seed": seed, "views": HEADLINE}),
                             collectors=[compare])
-    gt_frames, truth = read_joints_csv(folder / "groundtruth.csv")
-    index = {int(f): i for i, f in enumerate(gt_frames)}
-    error = np.linalg.norm(result.joints3d - truth[[index[int(f)] for f in result.frames]], axis=-1)  # (F, J)
+    error = truth_errors(folder, result.frames, result.joints3d)  # (F, J)
     record = {"sequence": folder.name, "seed": seed, "error_mm": error.tolist(),
               "spread_mm": result.joint_spread_mm.tolist(), "iou": iou,
               "spearman": float(spearmanr(result.joint_spread_mm.ravel(), error.ravel()).statistic)}

@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import spearmanr
 
+from _common import truth_errors
+
 from markerless.body import joint_positions
 from markerless.confidence import joint_spread
 from markerless.io.joints_csv import read_joints_csv
@@ -36,10 +38,7 @@ WITHIN = (0.5, 1.0, 2.0, 4.0)
 
 def _errors(out: Path, seq: Path) -> np.ndarray:
     """(F, J) mm: the run's joint errors against the sequence's ground truth, frame by frame."""
-    frames, estimate = read_joints_csv(out / "joints3d.csv")
-    gt_frames, truth = read_joints_csv(seq / "groundtruth.csv")
-    index = {int(f): i for i, f in enumerate(gt_frames)}
-    return np.linalg.norm(estimate - truth[[index[int(f)] for f in frames]], axis=-1)
+    return truth_errors(seq, *read_joints_csv(out / "joints3d.csv"))
 
 
 def _within(joints: np.ndarray, ll: np.ndarray, centre: np.ndarray, delta: float) -> np.ndarray:
