@@ -3,7 +3,8 @@
     # choose σ_k and w on the TUNING set (benchmarks/recipes.toml's tuning clips)
     python benchmarks/keypoint_term.py --tuning --frames 100 --settings '{}' \\
         '{"keypoints": true}' '{"keypoints": true, "keypoint_weight": 3}'
-    # report on the unseen family (benchmarks/unseen.toml), seeds 0-2
+    # report on the test set, and on the unseen family (benchmarks/unseen.toml), seeds 0-2
+    python benchmarks/keypoint_term.py --test --settings '{}' '{"keypoints": true}'
     python benchmarks/keypoint_term.py --family --seeds 0 1 2 --settings '{}' '{"keypoints": true}'
 
 Each sequence is linked into a scratch folder with ``keypoints/<cam>/`` OpenPose files
@@ -77,11 +78,11 @@ def triangulated_error(linked: Path, folder: Path, views: tuple[str, ...]) -> fl
 
 def sequences(args: argparse.Namespace) -> list[tuple[str, Path, tuple[str, ...]]]:
     """(name, folder, views) of the sequences asked for."""
-    if args.tuning:
+    if args.tuning or args.test:
         from make_sequences import RECIPES, ensure_sequences, load_recipes
 
         recipes = load_recipes(RECIPES)
-        names = [s.name for s in recipes.sequences if s.set == "tuning"]
+        names = [s.name for s in recipes.sequences if s.set == ("tuning" if args.tuning else "test")]
         done = ensure_sequences(recipes, names=names, log=lambda m: print("  " + m, file=sys.stderr))
         return [(n, Path(folder), ("C1", "C2", "C3", "C4")) for n, (_, folder) in done.items()]
     from make_unseen import ensure_family, load_family
@@ -98,6 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--frames", type=int, default=None, help="track only the first frames")
     parser.add_argument("--tuning", action="store_true", help="the tuning set (else the unseen family)")
+    parser.add_argument("--test", action="store_true", help="the test set (else the unseen family)")
     parser.add_argument("--family", action="store_true", help="every sequence of the unseen family")
     parser.add_argument("--no-init", action="store_true",
                         help="without init_joints.csv: the run starts from the triangulated keypoints")
@@ -108,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     if not seqs:
         print("no sequences: name some, or pass --family or --tuning", file=sys.stderr)
         return 2
-    print(f"{'tuning set' if args.tuning else 'unseen family'}, seeds {args.seeds}, "
+    print(f"{'tuning set' if args.tuning else 'test set' if args.test else 'unseen family'}, seeds {args.seeds}, "
           f"{'all' if args.frames is None else args.frames} frames, keypoints {CORRUPTION}, {machine()}\n")
     head = " | ".join(f"{json.dumps(s)} mean / wrists mm" for s in settings)
     extra = " triangulated frame 0, mm |" if args.no_init else ""
