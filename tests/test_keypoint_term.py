@@ -16,7 +16,7 @@ from markerless.io.sequence import open_sequence
 from markerless.joints import JOINT_INDEX
 from markerless.likelihood import LikelihoodSettings, SilhouetteLikelihood, keypoint_charges, keypoint_terms
 from markerless.mocap import motion_joints
-from markerless.observe import KeypointFrame, choose_person, observe_frame
+from markerless.observe import KeypointFrame, choose_person, observe_frame, projected_keypoints
 from markerless.outline import render_silhouettes
 from markerless.synth.gait import gait_motion
 from markerless.synth.keypoints import write_keypoints
@@ -140,3 +140,29 @@ def test_track_reads_the_keypoints_when_asked_and_names_their_absence(walk, tmp_
     assert not np.array_equal(on.states, off.states)  # the term is read
     error = np.linalg.norm(on.joints3d - truth[: len(on.joints3d)], axis=-1).mean()
     assert error < 50.0, error
+
+
+def test_known_joints_project_as_keypoints_of_every_view(model, rig, state):
+    joints = joint_positions(model, state[None])[0]
+    joints[JOINT_INDEX["l_wrist"]] = np.nan
+    kp = projected_keypoints(rig, joints)
+    assert kp.uv.shape == (3, 15, 2) and kp.conf.shape == (3, 15)
+    np.testing.assert_allclose(kp.uv, rig.project(joints), equal_nan=True)
+    assert (kp.conf[:, JOINT_INDEX["l_wrist"]] == 0).all()
+    assert (np.delete(kp.conf, JOINT_INDEX["l_wrist"], axis=1) == 1).all()
+
+
+def test_the_start_frame_is_scored_against_the_users_joints_and_no_other(walk, tmp_path):
+    """``anchor_start``: init_joints.csv's joints, projected, are the keypoints of the start frame only."""
+    frames, truth = read_joints_csv(walk / "init_joints.csv")
+    seen = {}
+
+    def keep(f, obs, step, model, rig):
+        seen[f] = obs.keypoints
+
+    config = TrackConfig(coarse=40, fine=40, stop=4)
+    track_sequence(walk, tmp_path / "on", config, collectors=[keep])
+    np.testing.assert_allclose(seen[0].uv, open_sequence(walk).rig.project(truth[0]), atol=1e-9)
+    assert all(seen[f] is None for f in (1, 2, 3))
+    track_sequence(walk, tmp_path / "off", replace(config, anchor_start=False), collectors=[keep])
+    assert seen[0] is None

@@ -43,7 +43,7 @@ from markerless.io.run import DERIVED_FILES, clear_run, run_files
 from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
 from markerless.likelihood import FrameScore, make_likelihood
-from markerless.observe import KeypointFrame, frame_keypoints, iter_observations, prefetch
+from markerless.observe import KeypointFrame, frame_keypoints, iter_observations, prefetch, projected_keypoints
 from markerless.initialise import prior_states
 from markerless.recovery import LostDetector, joints_off_silhouettes, recover
 from markerless.shape import fit_radii
@@ -482,6 +482,8 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
             obs = near_model(obs, model, previous, rig, config)  # drop foreground far from the body
             if config.keypoints:
                 obs.keypoints = read_keypoints(f, joint_positions(model, previous[None])[0])
+            if f == pose.frame and pose.source == "file" and config.anchor_start:
+                obs.keypoints = projected_keypoints(rig, pose.joints)  # the user's joints, as evidence
             empty = int((~obs.masks.any(axis=(1, 2))).sum())  # views where the person is not seen
             t0 = time.perf_counter()
             score = FrameScore(likelihood, obs)

@@ -37,7 +37,7 @@ from markerless.observe.foreground import (
     keep_touching,
     mask_iou,
 )
-from markerless.observe.keypoints import KeypointFrame, choose_person, frame_keypoints
+from markerless.observe.keypoints import KeypointFrame, choose_person, frame_keypoints, projected_keypoints
 from markerless.observe.maps import Observation, common_frame, edge_map, edge_normaliser, observe_frame, region_map
 from markerless.observe.background import BackgroundParams, LearntPlate, learn_plate, sample_frames, temporal_median
 from markerless.observe.stream import ObserveParams, iter_observations, keep_near, mask_source, prefetch
@@ -58,6 +58,7 @@ __all__ = [
     "clean_mask",
     "common_frame",
     "frame_keypoints",
+    "projected_keypoints",
     "edge_map",
     "edge_normaliser",
     "estimate_gain",

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from markerless.joints import JOINT_NAMES
 
-__all__ = ["GATE", "KeypointFrame", "choose_person", "frame_keypoints"]
+__all__ = ["GATE", "KeypointFrame", "choose_person", "frame_keypoints", "projected_keypoints"]
 
 GATE = 0.5
 """A view's nearest person is dropped when farther than this fraction of the estimate's image height."""
@@ -86,3 +86,15 @@ def frame_keypoints(detections: list, reference: NDArray[np.float64] | None) -> 
         uv.append(u)
         conf.append(c)
     return KeypointFrame(uv=np.array(uv), conf=np.array(conf))
+
+
+def projected_keypoints(rig, joints: NDArray[np.float64]) -> KeypointFrame:
+    """Known 3D joints as keypoints of every view: their projections, with confidence 1.
+
+    rig: the views' :class:`~markerless.cameras.Rig`; joints (J, 3) world mm, NaN rows
+    unknown (confidence 0). A joint behind a camera is missing in that view.
+    """
+    joints = np.asarray(joints, np.float64)
+    uv = rig.project(joints[None])[:, 0]  # (V, J, 2)
+    known = np.isfinite(uv).all(axis=-1) & (rig.depth(joints[None])[:, 0] > 0)  # (V, J)
+    return KeypointFrame(uv=np.where(known[..., None], uv, np.nan), conf=known.astype(np.float64))
