@@ -160,7 +160,7 @@ def test_the_start_frame_is_scored_against_the_users_joints_and_no_other(walk, t
     def keep(f, obs, step, model, rig):
         seen[f] = obs.keypoints
 
-    config = TrackConfig(coarse=40, fine=40, stop=4)
+    config = TrackConfig(coarse=40, fine=40, stop=4, anchor_start=True)
     track_sequence(walk, tmp_path / "on", config, collectors=[keep])
     np.testing.assert_allclose(seen[0].uv, open_sequence(walk).rig.project(truth[0]), atol=1e-9)
     assert all(seen[f] is None for f in (1, 2, 3))

@@ -149,7 +149,7 @@ class TrackConfig:
     keypoints: bool = setting(False, "Score the projected joints against the 2D keypoints of SEQ/keypoints/<cam>/ "
                               "too (the likelihood's keypoint term; docs/algorithms.md).",
                               cli="--keypoints/--no-keypoints")
-    anchor_start: bool = setting(True, "At the start frame, score the states against init_joints.csv's joints "
+    anchor_start: bool = setting(False, "At the start frame, score the states against init_joints.csv's joints "
                                  "projected into the views too, as the keypoint term scores detections: the "
                                  "user's joints are evidence of that frame.", cli="--anchor-start/--no-anchor-start")
     sigma_k: float = setting(LikelihoodSettings.sigma_k, "σ_k of the keypoint term, px: the detection error its "
