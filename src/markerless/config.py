@@ -149,8 +149,6 @@ class TrackConfig:
     keypoints: bool = setting(False, "Score the projected joints against the 2D keypoints of SEQ/keypoints/<cam>/ "
                               "too (the likelihood's keypoint term; docs/algorithms.md).",
                               cli="--keypoints/--no-keypoints")
-    sigma_head: float = setting(LikelihoodSettings.sigma_head, "σ of a prior on the neck's bend, rad (0: none).",
-                                NON_NEGATIVE)
     anchor_start: bool = setting(False, "At the start frame, score the states against init_joints.csv's joints "
                                  "projected into the views too, as the keypoint term scores detections: the "
                                  "user's joints are evidence of that frame.", cli="--anchor-start/--no-anchor-start")
@@ -198,7 +196,7 @@ class TrackConfig:
         """What the likelihood is given."""
         return LikelihoodSettings(sigma_g=self.sigma_g, sigma_r=self.sigma_r, sigma_m=self.sigma_m,
                                   n_edge=self.n_edge, n_region=self.n_region, sigma_k=self.sigma_k,
-                                  keypoint_weight=self.keypoint_weight, sigma_head=self.sigma_head)
+                                  keypoint_weight=self.keypoint_weight)
 
     @property
     def observe_params(self) -> ObserveParams:

@@ -61,7 +61,7 @@ from markerless.body.kernels import part_poses_fast
 from markerless.cameras import Rig
 from markerless.observe import KeypointFrame, Observation
 from markerless.outline import ProjectedParts, SampleLayout, project_parts
-from markerless.schema import COUNT, NON_NEGATIVE, POSITIVE, check_fields, setting
+from markerless.schema import COUNT, POSITIVE, check_fields, setting
 from markerless.scoring import LikelihoodResult
 
 
@@ -85,7 +85,6 @@ class LikelihoodSettings:
     chunk: int = setting(2048, rule=COUNT)
     sigma_k: float = setting(10.0, rule=POSITIVE)
     keypoint_weight: float = setting(30.0, rule=POSITIVE)
-    sigma_head: float = setting(0.0, rule=NON_NEGATIVE)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -210,27 +209,6 @@ def keypoint_terms(model: BodyModel, rig: Rig, states: np.ndarray, keypoints: Ke
     return -0.5 * settings.keypoint_weight * (per_joint @ charge)
 
 
-def head_prior_dofs(model: BodyModel) -> tuple[int, np.ndarray]:
-    """The head part and the rotations that tilt it off its parent's line: ``(k, dofs (R,))``."""
-    names = [p.name for p in model.parts]
-    if "head" not in names:
-        return -1, np.zeros(0, dtype=np.intp)
-    k = names.index("head")
-    axis = np.asarray(model.parts[k].axis)
-    dofs = [d for d in range(model.D) if model.part_of_dof[d] == k and model.is_rotation[d]
-            and abs(np.dot(model.dof_axes[d], axis)) < 0.99]
-    return k, np.asarray(dofs, dtype=np.intp)
-
-
-def head_prior_terms(model: BodyModel, states: np.ndarray, sigma: float) -> np.ndarray:
-    """(N, K): a Gaussian prior on the neck's bend, −½ Σ_d (θ_d / σ)², charged to the head part."""
-    out = np.zeros((len(states), model.K))
-    k, dofs = head_prior_dofs(model)
-    if k >= 0 and len(dofs):
-        out[:, k] = -0.5 * ((np.asarray(states)[:, dofs] / sigma) ** 2).sum(axis=1)
-    return out
-
-
 def foreground_samples(masks: np.ndarray, n: int) -> np.ndarray:
     """Up to n foreground pixels per view, evenly spaced in raster order.
 
@@ -317,8 +295,6 @@ class EdgeRegionLikelihood:
         parts = np.concatenate([self._terms(states[i : i + step], obs) for i in range(0, len(states), step)])
         if obs.keypoints is not None:
             parts += keypoint_terms(self.model, self.rig, states, obs.keypoints, self.settings)
-        if self.settings.sigma_head > 0:
-            parts += head_prior_terms(self.model, states, self.settings.sigma_head)
         return LikelihoodResult(total=parts.sum(axis=1), parts=parts)
 
 
