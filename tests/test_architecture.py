@@ -19,14 +19,14 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "markerless"
 
 LAYERS: dict[str, tuple[str, ...]] = {
     "foundation": ("markerless", "markerless.errors", "markerless.joints", "markerless.schema", "markerless.scoring",
-                   "markerless.data", "markerless.presets"),
+                   "markerless.data", "markerless.presets", "markerless.threads"),
     "model": ("markerless.body", "markerless.cameras", "markerless.dynamics"),
     "formats": ("markerless.io",),
     "stages": ("markerless.observe", "markerless.foreground_kernels", "markerless.outline", "markerless.kernels",
                "markerless.cuda_kernels", "markerless.likelihood", "markerless.filters", "markerless.mocap",
                "markerless.synth", "markerless.metrics", "markerless.export", "markerless.viz", "markerless.report",
                "markerless.rerun_log", "markerless.triangulate", "markerless.confidence", "markerless.initialise",
-               "markerless.shape", "markerless.recovery", "markerless.threads"),
+               "markerless.shape", "markerless.recovery"),
     "runner": ("markerless.config", "markerless.scene", "markerless.first_pose", "markerless.track",
                "markerless.evaluate", "markerless.smooth", "markerless.batch"),
     "interface": ("markerless.cli",),

@@ -2,10 +2,11 @@
 
 These compute exactly what the numpy reference path computes
 (:mod:`markerless.outline`, :mod:`markerless.likelihood`) — the tests compare
-the two to 1e-9 — but one particle at a time inside a ``prange`` loop, with no
-temporary arrays: a particle's part poses (the forward kinematics of
-:mod:`markerless.body.kernels`), every projected sample point and
-every map lookup live in registers and small per-thread buffers. Particles are
+the two to 1e-9 — but one particle at a time, with no temporary arrays: a
+particle's part poses (the forward kinematics of :mod:`markerless.body.kernels`),
+every projected sample point and every map lookup live in registers and small
+buffers. The kernel is serial and releases the GIL: the caller runs it on blocks of
+particles in threads (:func:`markerless.threads.by_blocks`). Particles are
 independent, so the result does not depend on the number of threads.
 
 The body model and cameras are passed as plain arrays
@@ -20,9 +21,12 @@ import math
 import numba as nb
 import numpy as np
 
-from markerless.body.kernels import PARALLEL as _PARALLEL, SERIAL as _SERIAL, _fk_one
+from markerless.body.kernels import FASTMATH, SERIAL as _SERIAL, _fk_one
 from markerless.body.model import BodyModel
 from markerless.cameras import Rig
+
+_BATCH = dict(cache=True, fastmath=FASTMATH, nogil=True)
+"""numba options of a kernel over a batch of particles: serial, the GIL released (module docstring)."""
 
 # The kernels run with fastmath (markerless.body.kernels.FASTMATH), which lets LLVM
 # contract multiply-adds and use fast reciprocals (never reassociate: see there).
@@ -246,7 +250,7 @@ def sample_layout(edge_s: np.ndarray, region_s: np.ndarray, region_q: np.ndarray
     return sample_s, sample_q
 
 
-@nb.njit(**_PARALLEL)
+@nb.njit(**_BATCH)
 def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, starts, segments, radii, depth_ratios,
                      Rv, tv, Kv, dist, sample_s, sample_q, Pe, edges, regions, sigma_g, sigma_r,
                      pixels_u, pixels_v, n_pixels, sigma_m, with_coverage):
@@ -268,7 +272,7 @@ def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, sta
     V = Rv.shape[0]
     S = sample_s.shape[0]
     out = np.zeros((N, K))
-    for n in nb.prange(N):
+    for n in range(N):
         Rg = np.empty((K, 3, 3))
         tg = np.empty((K, 3))
         geo = np.zeros((K, 10))  # per part, in one view: a(2), b(2), w0, w1, depth, b - a (2), 1/|b - a|²

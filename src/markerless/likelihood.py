@@ -63,6 +63,7 @@ from markerless.observe import KeypointFrame, Observation
 from markerless.outline import ProjectedParts, SampleLayout, project_parts
 from markerless.schema import COUNT, POSITIVE, check_fields, setting
 from markerless.scoring import LikelihoodResult
+from markerless.threads import by_blocks
 
 
 @dataclass(frozen=True)
@@ -284,9 +285,10 @@ class EdgeRegionLikelihood:
         if self.backend == "cuda":
             return self._gpu(states, s.sigma_g, s.sigma_r, s.sigma_m, self.coverage)
         _, edges, regions, pixels_u, pixels_v, n_pixels = self._frame
-        return kernels.likelihood_parts(
-            states, *self._model_arrays, *self._rig_arrays, *self._samples, len(self.layout.edge_s),
-            edges, regions, s.sigma_g, s.sigma_r, pixels_u, pixels_v, n_pixels, s.sigma_m, self.coverage,
+        return by_blocks(
+            kernels.likelihood_parts, states, *self._model_arrays, *self._rig_arrays, *self._samples,
+            len(self.layout.edge_s), edges, regions, s.sigma_g, s.sigma_r, pixels_u, pixels_v, n_pixels, s.sigma_m,
+            self.coverage,
         )
 
     def __call__(self, states: np.ndarray, obs: Observation) -> LikelihoodResult:
@@ -381,7 +383,7 @@ def compile_kernels() -> float:
     They are called once on a small frame (the default body, one view of the default rig): the
     likelihood, the joints, the part poses and the thread governor's probe, with the
     argument types a run passes. A fresh install compiles them on its first run
-    (about 17 s on the development machine, docs/performance.md); called first, that
+    (7–8 s on the development machine, docs/performance.md); called first, that
     time is spent here, apart from tracking. Later, loading them takes a fraction of
     a second.
     """

@@ -18,14 +18,47 @@ from __future__ import annotations
 
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numba as nb
 import numpy as np
 
-__all__ = ["CONTENDED_S", "ThreadGovernor", "available_cores", "region_seconds"]
+__all__ = ["CONTENDED_S", "MIN_ROWS", "ThreadGovernor", "available_cores", "by_blocks", "region_seconds"]
 
 CONTENDED_S = 1e-3
 """An empty parallel region slower than this (seconds) means a core is taken by another program."""
+
+
+MIN_ROWS = 16
+""":func:`by_blocks` gives each thread at least this many rows (fewer: one thread does them all)."""
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+def by_blocks(kernel, rows: np.ndarray, *args):
+    """``kernel(rows (n, ...), *args) -> (n, ...)`` or a tuple of such arrays, on contiguous blocks of
+    ``rows``, one per numba thread.
+
+    For the serial kernels that release the GIL (``nogil``) and compute each row on its
+    own, such as the likelihood's (:func:`markerless.kernels.likelihood_parts`): the blocks
+    run at once in Python threads, the first in the calling thread, and are joined in
+    order, so the result is the same, bit for bit, for any number of threads. As many
+    threads as numba's count (:class:`ThreadGovernor` sets it), at most one per
+    :data:`MIN_ROWS` rows. numba's own parallel regions (``prange``) would do the same, but
+    compiling one costs seconds on the first run (issue 24: 3.6 s of the likelihood's 12 s).
+    """
+    global _POOL
+    threads = min(nb.get_num_threads(), max(1, len(rows) // MIN_ROWS))
+    if threads == 1:
+        return kernel(rows, *args)
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(nb.config.NUMBA_NUM_THREADS - 1, thread_name_prefix="markerless-kernel")
+    edges = np.linspace(0, len(rows), threads + 1).round().astype(np.intp)
+    rest = [_POOL.submit(kernel, rows[a:b], *args) for a, b in zip(edges[1:-1], edges[2:])]
+    blocks = [kernel(rows[: edges[1]], *args), *(f.result() for f in rest)]
+    if isinstance(blocks[0], tuple):  # several arrays, each (n, ...)
+        return tuple(np.concatenate(parts) for parts in zip(*blocks))
+    return np.concatenate(blocks)
 
 
 def available_cores() -> int:

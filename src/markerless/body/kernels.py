@@ -1,9 +1,10 @@
 """Fused numba kernels of forward kinematics: part poses and joints of a batch of states.
 
 They compute exactly what the numpy reference path of :mod:`markerless.body.kinematics`
-computes (the tests compare the two to 1e-9), one state at a time inside a
-``prange`` loop, with each state's part poses in small per-thread buffers.
-States are independent, so the result does not depend on the number of threads.
+computes (the tests compare the two to 1e-9), one state at a time, with each state's
+part poses in small buffers. They are serial and release the GIL; the wrappers run them
+on blocks of states in threads (:func:`markerless.threads.by_blocks`). States are
+independent, so the result does not depend on the number of threads.
 
 The body model comes as plain arrays (:func:`model_arrays`), so the kernels know
 nothing of the Python classes, and :func:`_fk_one` (one state's part poses) is
@@ -22,6 +23,8 @@ from typing import TYPE_CHECKING
 import numba as nb
 import numpy as np
 
+from markerless.threads import by_blocks
+
 if TYPE_CHECKING:
     from markerless.body.model import BodyModel
 
@@ -33,8 +36,10 @@ if TYPE_CHECKING:
 # new process would not repeat the run it continues; without it they agree bit
 # for bit, for 8% of the likelihood's speed (benchmarks/bench_likelihood.py).
 FASTMATH = {"nnan", "ninf", "nsz", "arcp", "afn", "contract"}
-PARALLEL = dict(parallel=True, cache=True, fastmath=FASTMATH)
-"""numba options of a kernel over a batch (``prange`` over its rows)."""
+BATCH = dict(cache=True, fastmath=FASTMATH, nogil=True)
+"""numba options of a kernel over a batch of states: serial, the GIL released, so that
+:func:`markerless.threads.by_blocks` runs it on blocks of rows at once. Not numba's
+``parallel=True``: compiling its parallel regions cost seconds of the first run (issue 24)."""
 SERIAL = dict(cache=True, fastmath=FASTMATH)
 """numba options of a helper that a kernel calls. Not ``inline="always"``: numba's own inlining
 doubled the first run's compilation (32 s against 15 s for a 5-frame track) for the same speed
@@ -100,28 +105,28 @@ def _fk_one(state, parents, offsets, dof_kind, dof_axis, dof_part, Rg, tg):
             d += 1
 
 
-@nb.njit(**PARALLEL)
+@nb.njit(**BATCH)
 def part_poses(states, parents, offsets, dof_kind, dof_axis, dof_part):
     """states (N, D) -> R (N, K, 3, 3), t (N, K, 3); see :func:`markerless.body.part_poses`."""
     N = states.shape[0]
     K = parents.shape[0]
     R = np.empty((N, K, 3, 3))
     t = np.empty((N, K, 3))
-    for n in nb.prange(N):
+    for n in range(N):
         _fk_one(states[n], parents, offsets, dof_kind, dof_axis, dof_part, R[n], t[n])
     return R, t
 
 
-@nb.njit(**PARALLEL)
+@nb.njit(**BATCH)
 def joint_positions(states, parents, offsets, segments, dof_kind, dof_axis, dof_part, joint_parts, joint_at_tip):
     """states (N, D) -> the evaluation joints (N, J, 3); see :func:`markerless.body.joint_positions`."""
     N = states.shape[0]
     K = parents.shape[0]
     J = joint_parts.shape[0]
     out = np.empty((N, J, 3))
-    for n in nb.prange(N):
-        Rg = np.empty((K, 3, 3))
-        tg = np.empty((K, 3))
+    Rg = np.empty((K, 3, 3))  # one state's part poses, overwritten by each
+    tg = np.empty((K, 3))
+    for n in range(N):
         _fk_one(states[n], parents, offsets, dof_kind, dof_axis, dof_part, Rg, tg)
         for j in range(J):
             k = joint_parts[j]
@@ -135,8 +140,9 @@ def joint_positions(states, parents, offsets, segments, dof_kind, dof_axis, dof_
 def joint_positions_fast(model: BodyModel, states: np.ndarray) -> np.ndarray:
     """The numba twin of :func:`markerless.body.joint_positions`. states (N, D) -> (N, J, 3) mm."""
     parents, offsets, segments, dof_kind, dof_axis, dof_part = model_arrays(model)
-    return joint_positions(
-        np.ascontiguousarray(states, dtype=np.float64), parents, offsets, segments, dof_kind, dof_axis, dof_part,
+    return by_blocks(
+        joint_positions, np.ascontiguousarray(states, dtype=np.float64), parents, offsets, segments, dof_kind,
+        dof_axis, dof_part,
         np.asarray(model.joint_parts, dtype=np.int64), np.asarray(model.joint_at_tip, dtype=np.bool_),
     )
 
@@ -144,4 +150,5 @@ def joint_positions_fast(model: BodyModel, states: np.ndarray) -> np.ndarray:
 def part_poses_fast(model: BodyModel, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The numba twin of :func:`markerless.body.part_poses`. states (N, D) -> R (N, K, 3, 3), t (N, K, 3)."""
     parents, offsets, _, dof_kind, dof_axis, dof_part = model_arrays(model)
-    return part_poses(np.ascontiguousarray(states, dtype=np.float64), parents, offsets, dof_kind, dof_axis, dof_part)
+    return by_blocks(part_poses, np.ascontiguousarray(states, dtype=np.float64), parents, offsets, dof_kind,
+                     dof_axis, dof_part)
