@@ -11,9 +11,8 @@ prefers over those frames,
     s* = argmax_s Σ_f log p(Z_f | X_f; model with radii × s),
 
 by a coordinate search on log s: each group of parts (a part and its mirror
-share one factor) tries ``× e^{±h}`` in turn and, where a move raises the sum,
-keeps moving that way while the sum rises, for steps h = 0.2, 0.1, 0.05, within
-``[lower, upper]``. The likelihood's
+share one factor) tries ``× e^{±h}`` in turn and keeps a move that raises the
+sum, for steps h = 0.2, 0.1, 0.05, within ``[lower, upper]``. The likelihood's
 region term pulls a cone in where it lies on background, its mismatch term pushes
 it out where foreground is left uncovered, so the sum balances the two.
 
@@ -49,8 +48,8 @@ def fit_radii(model: BodyModel, total: Callable[[BodyModel], float], *, lower: f
 
     ``total(model)``: the summed log-likelihood of the fixed states over the fitting
     frames for a body with ``model``'s sizes (e.g. ``Σ_f likelihood(X_f, Z_f)``);
-    called once per trial. Factors stay within ``[lower, upper]``; a part and its
-    mirror share theirs.
+    called once per trial, at most ``2 · groups · len(steps)`` times plus once.
+    Factors stay within ``[lower, upper]``; a part and its mirror share theirs.
     """
     groups = radius_groups(model)
     log_s = np.zeros(model.K)
@@ -59,16 +58,12 @@ def fit_radii(model: BodyModel, total: Callable[[BodyModel], float], *, lower: f
     for h in steps:
         for g in np.unique(groups):
             for sign in (1.0, -1.0):
-                moved = False
-                while True:  # on while the sum rises: a bound, not the steps, limits how far
-                    trial = log_s.copy()
-                    trial[groups == g] = np.clip(trial[groups == g] + sign * h, lo, hi)
-                    if np.array_equal(trial, log_s):
-                        break
-                    value = total(model.with_sizes(radius_scale=np.exp(trial)))
-                    if not value > best:
-                        break
-                    log_s, best, moved = trial, value, True
-                if moved:
+                trial = log_s.copy()
+                trial[groups == g] = np.clip(trial[groups == g] + sign * h, lo, hi)
+                if np.array_equal(trial, log_s):
+                    continue
+                value = total(model.with_sizes(radius_scale=np.exp(trial)))
+                if value > best:
+                    log_s, best = trial, value
                     break
     return np.exp(log_s)
