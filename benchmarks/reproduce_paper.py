@@ -325,19 +325,23 @@ def depth_errors(run: str, sequence: str, camera: str) -> tuple[float, float]:
     return float(depth.mean()), float(lateral.mean())
 
 
-def true_pose_overlap(folder: Path, views: list[str]) -> tuple[np.ndarray, np.ndarray]:
+def true_pose_overlap(folder: Path, views: list[str], radius_factor: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Silhouette precision and recall of the tracker's model *at the true pose*, per frame.
 
     The subject is fitted as ``markerless track`` fits it (from ``init_joints.csv``), posed by
     least squares on each frame's ground-truth joints (:func:`fit_poses`), rendered and compared
     with the observed masks as ``markerless evaluate`` does: what the precision and recall
-    columns would read for a perfect tracker. views: camera names ([] = all). -> (F,), (F,)
-    means over views.
+    columns would read for a perfect tracker. views: camera names ([] = all); radius_factor
+    (K,): a run's fitted radii (``track.npz`` ``shape_radius_factor``), None: the subject fit's.
+    -> (F,), (F,) means over views.
     """
     sequence = open_sequence(folder)
     views = views or list(sequence.camera_names)
     rig = sequence.rig.subset(views)
     model, _, _ = initial_subject(load_preset("default"), sequence.read_init_joints()[1])
+    if radius_factor is not None:
+        model = model.with_sizes(radius_scale=np.asarray(radius_factor, dtype=np.float64))
     frames, truth = read_joints_csv(sequence.groundtruth_path)
     states = dict(zip(frames.tolist(), fit_poses(model, truth)))
     precision, recall = [], []
