@@ -58,3 +58,29 @@ def test_blocks_in_threads_give_what_one_call_gives():
     added, doubled = by_blocks(kernel, rows, 1.0)
     assert np.array_equal(added, rows + 1.0) and np.array_equal(doubled, rows * 2)
     assert sum(calls) == len(rows)
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork") or nb.config.NUMBA_NUM_THREADS < 2,
+                    reason="needs fork and two threads")
+def test_a_forked_child_splits_blocks_in_threads_of_its_own():
+    import multiprocessing
+
+    from markerless.threads import MIN_ROWS, by_blocks
+
+    def kernel(rows):
+        return rows * 2
+
+    rows = np.arange(4 * MIN_ROWS, dtype=float)
+    by_blocks(kernel, rows)  # the parent's pool exists
+
+    def child(queue):
+        queue.put(bool(np.array_equal(by_blocks(kernel, rows), rows * 2)))
+
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=child, args=(queue,))
+    proc.start()
+    proc.join(timeout=30)
+    if proc.is_alive():  # waiting for threads it does not have
+        proc.kill()
+    assert proc.exitcode == 0 and queue.get(timeout=5)

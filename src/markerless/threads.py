@@ -35,6 +35,15 @@ MIN_ROWS = 16
 _POOL: ThreadPoolExecutor | None = None
 
 
+def _forget_pool() -> None:
+    global _POOL
+    _POOL = None  # a forked child has none of its parent's threads: it starts its own pool
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
+
+
 def by_blocks(kernel, rows: np.ndarray, *args):
     """``kernel(rows (n, ...), *args) -> (n, ...)`` or a tuple of such arrays, on contiguous blocks of
     ``rows``, one per numba thread.
