@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import pstats
+import shlex
 import statistics
 import subprocess
 import sys
@@ -137,8 +138,10 @@ def run(args: argparse.Namespace) -> None:
         print(f"end to end (markerless track, hpf 300+500, masks given, {args.frames} frames, incl. start-up): {e2e:.1f} frames/s")
         if args.record:
             append_rows("Filters, one frame", header, rows,
-                        f"Command: `python benchmarks/bench_tracking.py --record --frames {args.frames}`. "
-                        f"End to end (`markerless track`, hpf 300+500, masks given, incl. start-up): {e2e:.1f} frames/s.")
+                        f"Command: `python benchmarks/bench_tracking.py {shlex.join(sys.argv[1:])}`"
+                        f"{', one CPU-bound process beside it' if args.busy else ''}; numba threads "
+                        f"{numba.get_num_threads()}. End to end (`markerless track`, hpf 300+500, masks given, "
+                        f"{args.frames} frames, incl. start-up): {e2e:.1f} frames/s.")
         if args.profile:
             prof = cProfile.Profile()
             prof.enable()
