@@ -22,7 +22,7 @@ from markerless.body import load_preset
 from markerless.cameras import default_rig
 from markerless.body import joint_positions
 from markerless.likelihood import LIKELIHOODS, LikelihoodSettings, gpu_available
-from markerless.observe import KeypointFrame, observe_frame
+from markerless.observe import observe_frame, projected_keypoints
 from markerless.outline import render_silhouettes
 
 
@@ -50,10 +50,9 @@ def main() -> None:
     for V in (1, 4):
         rig = default_rig(4).subset([f"C{i + 1}" for i in range(V)])
         obs = observe_frame(render_silhouettes(model, x, rig))
-        uv = rig.project(joint_positions(model, x[None])[0])  # (V, J, 2)
         variants = {name: (cls, obs) for name, cls in LIKELIHOODS.items()}
         if args.keypoints:
-            kp = KeypointFrame(uv=uv, conf=np.ones(uv.shape[:2]))
+            kp = projected_keypoints(rig, joint_positions(model, x[None])[0])
             variants["silhouette+keypoints"] = (LIKELIHOODS["silhouette"], replace(obs, keypoints=kp))
         for N in (100, 1_000, 10_000) + ((100_000,) if args.backend == "cuda" else ()):
             states = model.clip(x + rng.normal(0, 1, (N, model.D)) * np.where(model.is_rotation, 0.1, 30.0))

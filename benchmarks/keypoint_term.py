@@ -113,8 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'tuning set' if args.tuning else 'test set' if args.test else 'unseen family'}, seeds {args.seeds}, "
           f"{'all' if args.frames is None else args.frames} frames, keypoints {CORRUPTION}, {machine()}\n")
     head = " | ".join(f"{json.dumps(s)} mean / wrists mm" for s in settings)
-    extra = " triangulated frame 0, mm |" if args.no_init else ""
-    print(f"| sequence | {head} |{extra}\n|---|{'---|' * (len(settings) + bool(extra))}")
+    tri_head = " triangulated frame 0, mm |" if args.no_init else ""
+    print(f"| sequence | {head} |{tri_head}\n|---|{'---|' * (len(settings) + bool(tri_head))}")
     table = np.zeros((len(seqs), len(settings), 4))
     with tempfile.TemporaryDirectory(prefix="markerless-kp-") as tmp:
         for i, (name, folder, views) in enumerate(seqs):

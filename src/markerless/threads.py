@@ -1,17 +1,19 @@
-"""How many threads the numba kernels use: every core this process may run on, or one when others keep them busy.
+"""How many threads the numba kernels use, and how a batch is split among them.
 
-numba's parallel regions (``prange``) hand their work to one thread per core and
-wait for the slowest. When another program keeps a core busy, the thread that
-landed there is descheduled and the whole region waits for it: on the 2-core
-development machine an empty region goes from 5 µs to several ms beside one
-CPU-bound process, and tracking slows by more than half (issue 24). One thread
-then does better, on the core that is free.
+The likelihood and kinematics kernels are serial and release the GIL;
+:func:`by_blocks` runs one on contiguous blocks of a batch at once, one block per
+thread of numba's count, in Python threads. (numba's own parallel regions would
+split the batch the same way, but compiling them cost seconds of the first run.)
 
-:class:`ThreadGovernor` chooses between the two while a run goes: every
-``every`` frames it times an empty parallel region with all the cores
-(:func:`region_seconds`, the median of a few) and keeps them only if the region
+A thread that lands on a core another program keeps busy is descheduled and the
+batch waits for it: on the 2-core development machine an empty numba parallel
+region goes from 5 µs to several ms beside one CPU-bound process (issue 24). One
+thread then does better, on the core that is free. :class:`ThreadGovernor`
+chooses between the two while a run goes: every ``every`` frames it times an
+empty parallel region with all the cores (:func:`region_seconds`, the median of
+a few), a probe of whether the cores are free, and keeps them only if the region
 is quick (under :data:`CONTENDED_S`); else one thread. The kernels compute each
-particle on its own, in one thread, so the thread count never changes a result.
+particle on its own, so the thread count never changes a result.
 """
 
 from __future__ import annotations

@@ -480,10 +480,10 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
         for f, obs in prefetch(observations):  # the next frame is read while this one is tracked
             threads.update(f - config.start)
             obs = near_model(obs, model, previous, rig, config)  # drop foreground far from the body
-            if config.keypoints:
-                obs.keypoints = read_keypoints(f, joint_positions(model, previous[None])[0])
             if f == pose.frame and pose.source == "file" and config.anchor_start:
                 obs.keypoints = projected_keypoints(rig, pose.joints)  # the user's joints, as evidence
+            elif config.keypoints:
+                obs.keypoints = read_keypoints(f, joint_positions(model, previous[None])[0])
             empty = int((~obs.masks.any(axis=(1, 2))).sum())  # views where the person is not seen
             t0 = time.perf_counter()
             score = FrameScore(likelihood, obs)
