@@ -19,10 +19,12 @@ from markerless.initialise import (
     InitSettings,
     calibration_poses,
     coronal_twin,
+    load_proportions,
     locate_person,
     prior_states,
     search_groups,
     search_pose,
+    sized_bodies,
     sized_model,
 )
 from markerless.io.joints_csv import read_csv_table, read_joints_csv, write_joints_csv
@@ -82,6 +84,24 @@ def test_the_hull_needs_two_views_and_a_person():
 def test_sized_model_stands_as_tall_as_asked():
     model = sized_model(load_preset("default"), 1500.0)
     assert standing_height(model) == pytest.approx(0.961 * 1500.0)
+
+
+def test_the_search_sizes_two_bodies_where_mocap_proportions_ship():
+    """The default preset ships the proportions of the joints on CMU skeletons, learnt from the tuning
+    clips: as tall as the preset sized alike, with a shorter torso (pelvis to neck) and longer shins, and
+    the same radii. A preset without them (spine) is sized once."""
+    preset = load_preset("default")
+    lengths, offsets = load_proportions(preset)
+    assert lengths.shape == (preset.K,) and offsets.shape == (preset.K, 3)
+    bodies = sized_bodies(preset, 1500.0)
+    assert list(bodies) == ["preset", "mocap"]
+    own, mocap = bodies["preset"], bodies["mocap"]
+    assert standing_height(mocap) == pytest.approx(standing_height(own))
+    part = {p.name: k for k, p in enumerate(preset.parts)}
+    assert mocap.parts[part["torso"]].length < 0.6 * own.parts[part["torso"]].length
+    assert mocap.parts[part["l_shin"]].length > 1.15 * own.parts[part["l_shin"]].length
+    np.testing.assert_array_equal([p.radius for p in mocap.parts], [p.radius for p in own.parts])
+    assert list(sized_bodies(load_preset("spine"), 1500.0)) == ["preset"]
 
 
 def test_the_limb_groups_add_each_forearm_with_its_upper_arms_twist():
@@ -196,6 +216,7 @@ def test_track_without_init_joints_finds_the_first_pose(seq, tmp_path):
     with np.load(out / "track.npz") as npz:
         assert str(npz["init_source"]) == "search" and int(npz["init_frame"]) == 0
         assert 0 < float(npz["init_confidence"]) <= 1
+    assert "proportions" in said[0]
     frames, joints = read_joints_csv(out / "first_pose.csv")
     assert frames.tolist() == [0] and np.isfinite(joints).all()
     _, conf = read_csv_table(out / "first_pose.csv", ["confidence"])

@@ -430,7 +430,7 @@ def init_command(
         init_overlay(sequence, tuple(names), model, state, frame, overlay, f"agreement {pose.confidence:.2f}")
     doubt = (" [yellow]The pose facing the other way scores almost as well: check the overlay; give the right "
              "heading with init_joints.csv if it is wrong.[/]" if pose.ambiguous else "")
-    console.print(f"frame {frame}: silhouette agreement {pose.confidence:.2f}; wrote [bold]{escape(str(target))}[/] "
+    console.print(f"frame {frame}: silhouette agreement {pose.confidence:.2f} ({pose.proportions} proportions); wrote [bold]{escape(str(target))}[/] "
                   f"and [bold]{escape(str(overlay))}[/].{doubt}", highlight=False)
 
 

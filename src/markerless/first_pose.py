@@ -41,7 +41,7 @@ from markerless.initialise import (
     refine,
     search_pose,
     silhouette_dice,
-    sized_model,
+    sized_bodies,
 )
 from markerless.io.joints_csv import CsvRowWriter, read_joints_csv
 from markerless.io.sequence import Sequence
@@ -66,7 +66,9 @@ class FirstPose:
     search, the posed model's silhouette agreement with the frame (Dice, 0-1), for
     keypoints their mean detector confidence, NaN for a file;
     ambiguous: the best pose facing the other way scored within
-    :data:`~markerless.initialise.AMBIGUOUS_MARGIN` of it (the heading may be wrong).
+    :data:`~markerless.initialise.AMBIGUOUS_MARGIN` of it (the heading may be wrong);
+    proportions: for a search, the body it was found with (``"preset"`` or ``"mocap"``,
+    :func:`~markerless.initialise.sized_bodies`), else empty.
     """
 
     frame: int
@@ -74,6 +76,7 @@ class FirstPose:
     source: str
     confidence: float = float("nan")
     ambiguous: bool = False
+    proportions: str = ""
 
 
 def search_seed(seed: int) -> np.random.Generator:
@@ -146,13 +149,33 @@ def _masks(sequence: Sequence, config: TrackConfig, views: tuple[str, ...], fram
     raise InputError(f"the sequence has no frame {frame}", path=sequence.root, frame=frame)
 
 
+def _search_body(score: FrameScore, model: BodyModel, blob_centre: NDArray[np.float64],
+                 travel: NDArray[np.float64] | None, rng: np.random.Generator,
+                 motions: tuple[NDArray[np.float64], ...], settings: InitSettings
+                 ) -> tuple[NDArray[np.float64], float, float]:
+    """The best state (D,) of one sized body, its score, and the best score of a pose facing the
+    other way (:mod:`markerless.initialise`, steps 3 and 4)."""
+    found = search_pose(score, model, prior_states(model, motions), blob_centre, rng, settings, travel)
+    state, best = found.state, found.log_likelihood
+    iyaw = model.dof_index("root_yaw")
+    facing = np.cos(found.sector_states[:, iyaw] - state[iyaw])  # (S,) against the winner's heading
+    rival = float(found.sector_scores[facing < 0].max(initial=-np.inf))
+    if travel is None:  # nothing tells the heading: the twin facing the other way (step 4)
+        twin, twin_score, _ = refine(score, model, coronal_twin(model, state), rng, settings)
+        if twin_score > best:
+            state, best, twin_score = twin, twin_score, best
+        rival = max(rival, twin_score)
+    return state, best, rival
+
+
 def find_first_pose(sequence: Sequence, frame: int, views: tuple[str, ...], config: TrackConfig,
                     rng: np.random.Generator, motions: tuple[NDArray[np.float64], ...] = (),
                     settings: InitSettings = InitSettings()) -> tuple[FirstPose, BodyModel, NDArray[np.float64]]:
     """The person's pose at ``frame`` from the images alone (:mod:`markerless.initialise`).
 
-    Returns the pose, the sized model it was found with and its state (D,).
-    ``motions``: extra prior clips, ``(F, 15, 3)`` joints each.
+    Each body of :func:`~markerless.initialise.sized_bodies` is searched in turn, from the
+    same generator; the best-scoring pose wins. Returns the pose, the sized model it was
+    found with and its state (D,). ``motions``: extra prior clips, ``(F, 15, 3)`` joints each.
     """
     rig = sequence.rig.subset(list(views))
     obs = _masks(sequence, config, views, frame)
@@ -166,22 +189,17 @@ def find_first_pose(sequence: Sequence, frame: int, views: tuple[str, ...], conf
             moved = np.zeros(3)
         if np.hypot(moved[0], moved[1]) > MOVING_MM:
             travel = moved[:2] / np.hypot(moved[0], moved[1])
-    model = sized_model(load_preset(config.body), blob.top)
-    score = FrameScore(make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device), obs)
-    found = search_pose(score, model, prior_states(model, motions), blob.centre, rng, settings, travel)
-    state, best = found.state, found.log_likelihood
-    iyaw = model.dof_index("root_yaw")
-    facing = np.cos(found.sector_states[:, iyaw] - state[iyaw])  # (S,) against the winner's heading
-    rival = float(found.sector_scores[facing < 0].max(initial=-np.inf))
-    if travel is None:  # nothing tells the heading: the twin facing the other way (step 4)
-        twin, twin_score, _ = refine(score, model, coronal_twin(model, state), rng, settings)
-        if twin_score > best:
-            state, best, twin_score = twin, twin_score, best
-        rival = max(rival, twin_score)
-    ambiguous = rival > best - AMBIGUOUS_MARGIN
+    best = None
+    for name, model in sized_bodies(load_preset(config.body), blob.top).items():
+        score = FrameScore(make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device),
+                           obs)
+        state, value, rival = _search_body(score, model, blob.centre, travel, rng, motions, settings)
+        if best is None or value > best[2]:
+            best = (name, model, value, state, rival)
+    name, model, value, state, rival = best
     dice = silhouette_dice(render_silhouettes(model, state, rig), obs.masks)
     pose = FirstPose(frame=frame, joints=joint_positions(model, state[None])[0], source="search",
-                     confidence=dice, ambiguous=ambiguous)
+                     confidence=dice, ambiguous=rival > value - AMBIGUOUS_MARGIN, proportions=name)
     return pose, model, state
 
 

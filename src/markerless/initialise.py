@@ -10,10 +10,14 @@ the foreground of one frame:
    then finely around the largest connected blob (:func:`locate_person`). The
    blob gives the person's position on the floor and height (its top is the top
    of the head).
-2. **How big.** The body model's preset scaled to that height (:func:`sized_model`).
-   Silhouettes do not tell where the joint centres lie inside the body, so the
-   preset's proportions stand in for the person's; the tracking run's shape fit
-   refines the radii (:mod:`markerless.shape`).
+2. **How big.** The body model sized to that height (:func:`sized_model`), twice
+   (:func:`sized_bodies`): with the preset's own proportions, and with those of the 15
+   joints on motion-capture skeletons, learnt from the tuning clips
+   (:func:`load_proportions`; on CMU's skeletons the pelvis sits 100 mm above the hips'
+   centres and the neck, where the clavicles branch, only 0.17 of the height above the
+   pelvis). Silhouettes do not tell where the joint centres lie inside a body, so both
+   are searched (steps 3 and 4) and the one whose pose scores higher wins. The tracking
+   run's shape fit refines the radii (:mod:`markerless.shape`).
 3. **Which pose, facing where.** Poses of real motion (:func:`prior_states`: the
    built-in walk of :mod:`markerless.synth.gait`, standing with the arms down, in
    an A- and a T-pose, and any clips the caller gives) are put at the blob, turned to ``headings`` headings and all
@@ -57,7 +61,9 @@ References
 
 from __future__ import annotations
 
+import tomllib
 from dataclasses import dataclass
+from importlib import resources
 
 import numpy as np
 from numpy.typing import NDArray
@@ -82,6 +88,7 @@ __all__ = [
     "PersonBlob",
     "PoseSearch",
     "hull_occupancy",
+    "load_proportions",
     "locate_person",
     "calibration_poses",
     "coronal_twin",
@@ -90,6 +97,7 @@ __all__ = [
     "search_groups",
     "search_pose",
     "silhouette_dice",
+    "sized_bodies",
     "sized_model",
     "standing_root_height",
 ]
@@ -233,14 +241,52 @@ def locate_person(rig: Rig, masks: NDArray[np.bool_], settings: InitSettings = I
 # ------------------------------------------------------------------ sizes and prior
 
 
-def sized_model(model: BodyModel, top: float) -> BodyModel:
+def load_proportions(model: BodyModel) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """The proportions of the 15 joints on motion-capture skeletons shipped for ``model``'s preset:
+    lengths ``(K,)`` and offsets ``(K, 3)`` as fractions of the standing height
+    (``markerless/data/proportions_<name>.toml``, written by ``benchmarks/learn_proportions.py``
+    from the tuning clips), or None where none ship."""
+    ref = resources.files("markerless.data").joinpath(f"proportions_{model.name}.toml")
+    if not ref.is_file():
+        return None
+    table = tomllib.loads(ref.read_text(encoding="utf-8"))
+    missing = [p.name for p in model.parts if p.name not in table]
+    if missing:
+        raise InputError(f"has no proportions for the parts {missing}", path=str(ref))
+    lengths = np.array([float(table[p.name]["length"]) for p in model.parts])
+    offsets = np.array([[float(v) for v in table[p.name]["offset"]] for p in model.parts])
+    return lengths, offsets
+
+
+def sized_model(model: BodyModel, top: float, proportions: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+                ) -> BodyModel:
     """The preset scaled so that a person standing on the floor reaches ``top`` mm with the top of
-    the head (lengths, offsets and radii alike; the ankle at :data:`ANKLE_HEIGHT` of the height)."""
+    the head (the ankle at :data:`ANKLE_HEIGHT` of the height).
+
+    Lengths and offsets keep the preset's proportions, or take ``proportions`` (lengths
+    ``(K,)``, offsets ``(K, 3)`` as fractions of the height, :func:`load_proportions`);
+    radii scale with the height.
+    """
     if not top > 0:
         raise InputError(f"must be positive, got {top}", field="top")
-    s = (1.0 - ANKLE_HEIGHT) * top / standing_height(model)
+    height = (1.0 - ANKLE_HEIGHT) * top
+    radius_scale = height / standing_height(model)
+    if proportions is not None:
+        model = model.with_sizes(lengths=proportions[0] * height, offsets=proportions[1] * height)
+    s = height / standing_height(model)  # the proportions' own height, brought to this one
     lengths = np.array([p.length for p in model.parts]) * s
-    return model.with_sizes(lengths=lengths, offsets=model.offsets * s, radius_scale=s)
+    return model.with_sizes(lengths=lengths, offsets=model.offsets * s, radius_scale=radius_scale)
+
+
+def sized_bodies(model: BodyModel, top: float) -> dict[str, BodyModel]:
+    """The bodies a first-pose search tries, sized to ``top`` (:func:`sized_model`): ``"preset"``, the
+    preset's own proportions, and ``"mocap"``, those of motion-capture skeletons where they ship
+    (:func:`load_proportions`). The likelihood chooses between them (module docstring, step 2)."""
+    bodies = {"preset": sized_model(model, top)}
+    proportions = load_proportions(model)
+    if proportions is not None:
+        bodies["mocap"] = sized_model(model, top, proportions)
+    return bodies
 
 
 def standing_root_height(model: BodyModel, states: NDArray[np.float64], ankle: float) -> NDArray[np.float64]:

@@ -442,7 +442,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
         else:
             doubt = "; the heading is ambiguous, check OUT/first_pose.csv" if pose.ambiguous else ""
             say(f"{where}: found the first pose from the images (markerless init), silhouette agreement "
-                f"{pose.confidence:.2f}{doubt}")
+                f"{pose.confidence:.2f} ({pose.proportions} proportions){doubt}")
     model, state0, residuals = initial_subject(load_preset(config.body), pose.joints)
     delta = load_delta(model, config.delta_file or None) * config.delta_scale
     resuming = _prepare_output(out, resume, overwrite)
