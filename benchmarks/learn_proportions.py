@@ -1,11 +1,13 @@
-"""Learn a body model's proportions from CMU motion: what the first pose from the images is sized with.
+"""Learn a body model's proportions from CMU motion: the second body the first-pose search sizes.
 
 Without ``init_joints.csv`` the first pose is searched with the preset scaled to the
-person's height (:func:`markerless.initialise.sized_model`). The presets' proportions
-are those of their cones, not those of the 15 joints as :func:`markerless.mocap.motion_joints`
-places them on a CMU skeleton (its pelvis at the hips' level, its neck at the base of the
-neck): fitted to CMU joints, the default preset's torso shrinks to 0.55 of the scaled
-preset and its legs grow by 15-25 %. This script:
+person's height, and again with the preset sized with the proportions this script
+learns; the likelier pose wins (:func:`markerless.initialise.sized_bodies`). The presets'
+proportions are those of their cones, not those of the 15 joints as
+:func:`markerless.mocap.motion_joints` places them on a CMU skeleton (its pelvis, ``Hips``,
+100 mm above the hips' centres, its neck where the clavicles branch): fitted to CMU joints,
+the default preset's torso shrinks to 0.55 of the scaled preset's and its legs grow by
+15-25 %. This script:
 
 1. reads the training clips (the tuning set's 16_27, 02_03, 111_37: never the clips
    reported on, DESIGN.md §7);
@@ -13,7 +15,7 @@ preset and its legs grow by 15-25 %. This script:
    (:func:`markerless.body.fit.fit_subject`), each fit scaled to a standing height of
    1 (its rest pose, ankle to head top, :func:`markerless.body.kinematics.standing_height`);
 3. writes the mean lengths and offsets, as fractions of the standing height, to
-   ``src/markerless/data/proportions_<body>.toml`` (or ``--out``), which ``sized_model``
+   ``src/markerless/data/proportions_<body>.toml`` (or ``--out``), which ``sized_bodies``
    reads (:func:`markerless.initialise.load_proportions`).
 
 Run from the repository root::
