@@ -1,6 +1,7 @@
 """The real recording end to end: distance to the hand-annotated peer estimate (there is no ground truth).
 
     python benchmarks/real.py [--seeds 0 1 2] [--real-dir ../shared/data/real/pose2sim-static] [--no-init]
+                              [--facing=-x]
 
 Tracks ``pose2sim-static`` (a man standing still in a T-pose, 4 calibrated 1080×1920
 cameras, 11 frames; its README says how its plates and peer were made) with
@@ -47,13 +48,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--real-dir", type=Path, default=None, help="the recording (default: ../shared/data/real/...)")
     parser.add_argument("--out", type=Path, default=None, help="where the runs go (default: a temporary folder)")
     parser.add_argument("--no-init", action="store_true", help="track without init_joints.csv (first pose searched)")
+    parser.add_argument("--facing", default="", help="TrackConfig.facing for the search (the README: he faces -x)")
     args = parser.parse_args(argv)
     seq = args.real_dir or find_real_dir()
     if seq is None or not (seq / "calibration.toml").is_file():
         print("no real recording: pass --real-dir (shared/data/README.md)", file=sys.stderr)
         return 2
     _, peer = read_joints_csv(seq / "peer_manual.csv")
-    print(f"{seq.name}, TrackConfig defaults{', no init_joints.csv' if args.no_init else ''}, {machine()}\n")
+    facing = f", --facing {args.facing}" if args.facing else ""
+    print(f"{seq.name}, TrackConfig defaults{', no init_joints.csv' if args.no_init else ''}{facing}, {machine()}\n")
     print("| seed | frame 0 (mm) | all frames (mm) | farthest joints (mm, all frames) | mean spread (mm) | "
           "precision | recall |\n|---|---|---|---|---|---|---|")
     rows = []
@@ -62,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
         tracked = without_init(seq, root / "without_init" / seq.name) if args.no_init else seq
         for seed in args.seeds:
             out = root / f"seed{seed}"
-            result = track_sequence(tracked, out, TrackConfig(seed=seed), overwrite=True)
+            result = track_sequence(tracked, out, TrackConfig(seed=seed, facing=args.facing), overwrite=True)
             metrics = evaluate_run(out, seq)
             d = np.linalg.norm(result.joints3d - peer[result.frames], axis=-1)  # (F, J)
             per_joint = d.mean(axis=0)

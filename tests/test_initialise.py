@@ -14,7 +14,7 @@ from markerless.cameras import default_rig
 from markerless.cli import app
 from markerless.config import TrackConfig
 from markerless.errors import InputError
-from markerless.first_pose import check_init_joints, first_pose
+from markerless.first_pose import check_init_joints, facing_direction, first_pose
 from markerless.initialise import (
     InitSettings,
     calibration_poses,
@@ -175,6 +175,20 @@ def test_travel_picks_the_heading_that_walks_forwards():
         assert np.cos(yaw) * travel[0] > 0
 
 
+def test_a_facing_hint_is_a_camera_an_axis_or_degrees():
+    rig = default_rig(4)
+    person = np.array([0.0, 0.0, 900.0])
+    np.testing.assert_allclose(facing_direction("-x", rig, person), [-1.0, 0.0])
+    np.testing.assert_allclose(facing_direction("90", rig, person), [0.0, 1.0], atol=1e-12)
+    towards = rig.centers[0, :2] / np.linalg.norm(rig.centers[0, :2])
+    np.testing.assert_allclose(facing_direction("C1", rig, person), towards)
+    assert facing_direction("", rig, person) is None
+    for bad in ("C9", "north", "nan"):
+        with pytest.raises(InputError, match="C1, C2, C3, C4|finite") as err:
+            facing_direction(bad, rig, person)
+        assert err.value.field == "facing"
+
+
 def test_init_joints_in_metres_or_out_of_view_are_named_errors(tmp_path):
     rig = default_rig(4)
     joints = joint_positions(load_preset("default"), _posed(load_preset("default"), 0.0)[None])[0]
@@ -241,6 +255,21 @@ def test_markerless_init_writes_the_pose_and_an_overlay(seq, tmp_path):
     assert again.exit_code != 0 and "--force" in again.output
     past = runner.invoke(app, ["init", str(seq), "--frame", "99", "--out", str(tmp_path / "x.csv")])
     assert past.exit_code != 0 and "20 frames" in past.output
+    bad = runner.invoke(app, ["init", str(seq), "--facing", "north", "--out", str(tmp_path / "x.csv")])
+    assert bad.exit_code != 0 and "facing" in bad.output
+
+
+def test_the_facing_hint_turns_the_search_against_the_walk(seq, tmp_path):
+    """Told that the walker faces back along his walk, the search obeys the hint over the travel."""
+    _, truth = read_joints_csv(seq / "groundtruth.csv")
+    walk = truth[10, JOINT_INDEX["pelvis"], :2] - truth[0, JOINT_INDEX["pelvis"], :2]
+    back = -walk / np.linalg.norm(walk)
+    hint = f"{np.degrees(np.arctan2(back[1], back[0])):.1f}"
+    res = CliRunner().invoke(app, ["init", str(seq), "--facing", hint, "--out", str(tmp_path / "init.csv")])
+    assert res.exit_code == 0, res.output
+    joints = read_joints_csv(tmp_path / "init.csv")[1][0]
+    left = joints[JOINT_INDEX["l_hip"], :2] - joints[JOINT_INDEX["r_hip"], :2]
+    assert np.dot([left[1], -left[0]], back) > 0  # facing = left turned by -90°
 
 
 @pytest.fixture(scope="module")

@@ -401,6 +401,7 @@ def init_command(
     body: str = option("default", "--body", kind="str", help="The body model preset."),
     prior: list[Path] = typer.Option([], "--prior", dir_okay=False,
                                      help="A BVH clip whose poses join the search's prior (repeatable)."),
+    facing: str = option("", "--facing", kind="str", help=settings_of(TrackConfig)["facing"].help),
     force: bool = typer.Option(False, "--force", help="Replace an existing output CSV."),
 ) -> None:
     """Find the person's pose at a frame from the images alone; writes init_joints.csv and an overlay to check it."""
@@ -423,13 +424,13 @@ def init_command(
             raise InputError(f"unknown cameras {unknown}; the sequence has {list(sequence.camera_names)}",
                              path=seq / "calibration.toml", field="--views")
         motions = tuple(load_motion_joints(p, fps=sequence.fps)[0] for p in prior)
-        config = TrackConfig(body=body, seed=seed)
+        config = TrackConfig(body=body, seed=seed, facing=facing)
         pose, model, state = find_first_pose(sequence, frame, tuple(names), config, search_seed(seed), motions)
         write_init(target, pose)
         overlay = target.with_name(target.stem + "_overlay.png")
         init_overlay(sequence, tuple(names), model, state, frame, overlay, f"agreement {pose.confidence:.2f}")
-    doubt = (" [yellow]The pose facing the other way scores almost as well: check the overlay; give the right "
-             "heading with init_joints.csv if it is wrong.[/]" if pose.ambiguous else "")
+    doubt = (" [yellow]The pose facing the other way scores almost as well: check the overlay; if it faces the "
+             "wrong way, say which way with --facing.[/]" if pose.ambiguous and not facing else "")
     console.print(f"frame {frame}: silhouette agreement {pose.confidence:.2f} ({pose.proportions} proportions); wrote [bold]{escape(str(target))}[/] "
                   f"and [bold]{escape(str(overlay))}[/].{doubt}", highlight=False)
 

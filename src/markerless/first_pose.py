@@ -50,7 +50,8 @@ from markerless.likelihood import FrameScore, make_likelihood
 from markerless.observe import iter_observations
 from markerless.outline import render_silhouettes
 
-__all__ = ["FirstPose", "check_init_joints", "find_first_pose", "first_pose", "search_seed", "write_init"]
+__all__ = ["FACING_AXES", "FirstPose", "check_init_joints", "facing_direction", "find_first_pose", "first_pose",
+           "search_seed", "write_init"]
 
 SEARCH_STREAM = 1
 """The run's seed and this number seed the search's own generator (``default_rng([seed, 1])``)."""
@@ -77,6 +78,37 @@ class FirstPose:
     confidence: float = float("nan")
     ambiguous: bool = False
     proportions: str = ""
+
+
+FACING_AXES = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
+"""The world axes a ``facing`` hint may name."""
+
+
+def facing_direction(facing: str, rig: Rig, centre: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """The direction on the floor (2,) that a person at ``centre (3,)`` faces, by the hint ``facing``
+    (``TrackConfig.facing``: a camera of ``rig``, which he faces, a world axis of :data:`FACING_AXES`,
+    or a heading in degrees from +x towards +y); None for no hint.
+
+    Raises
+    ------
+    InputError
+        (field ``facing``) For anything else, naming the cameras.
+    """
+    if not facing:
+        return None
+    if facing in FACING_AXES:
+        return np.array(FACING_AXES[facing])
+    if facing in rig.names:
+        towards = rig.centers[list(rig.names).index(facing), :2] - np.asarray(centre, float)[:2]
+        return towards / max(float(np.hypot(*towards)), 1e-9)
+    try:
+        heading = np.deg2rad(float(facing))
+    except ValueError:
+        raise InputError(f"must be a camera ({', '.join(rig.names)}), one of {', '.join(FACING_AXES)}, or a "
+                         f"heading in degrees; got {facing!r}", field="facing") from None
+    if not np.isfinite(heading):
+        raise InputError(f"must be a finite heading in degrees, got {facing!r}", field="facing")
+    return np.array([np.cos(heading), np.sin(heading)])
 
 
 def search_seed(seed: int) -> np.random.Generator:
@@ -180,9 +212,9 @@ def find_first_pose(sequence: Sequence, frame: int, views: tuple[str, ...], conf
     rig = sequence.rig.subset(list(views))
     obs = _masks(sequence, config, views, frame)
     blob = locate_person(rig, obs.masks, settings, frame=frame)
-    travel = None
+    travel = facing_direction(config.facing, sequence.rig, blob.centre)  # the user's hint first
     later = frame + MOTION_FRAMES
-    if later < sequence.n_frames:
+    if travel is None and later < sequence.n_frames:
         try:
             moved = locate_person(rig, _masks(sequence, config, views, later).masks, settings).centre - blob.centre
         except InputError:  # nobody found at the later frame: no direction of travel
@@ -207,6 +239,7 @@ def first_pose(sequence: Sequence, config: TrackConfig, views: tuple[str, ...]) 
     """The pose at frame ``config.start``: the file's row for that frame, else the keypoints', else found
     from the images (the module docstring's order)."""
     rig = sequence.rig.subset(list(views))
+    facing_direction(config.facing, sequence.rig, np.zeros(3))  # a bad hint is an error, file or not
     pose = _from_file(sequence, config.start, rig) or _from_keypoints(sequence, config.start, views)
     if pose is None:
         pose = find_first_pose(sequence, config.start, views, config, search_seed(config.seed))[0]

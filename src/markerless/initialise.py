@@ -29,7 +29,8 @@ the foreground of one frame:
    the twist of the part above (:func:`search_groups`): arms raised in a T-pose
    are found though no prior pose has them.
 4. **Facing which way.** Silhouettes look almost the same from the front and the
-   back. Where the person walks (the blob moves by more than
+   back. The user may say which way the person faces (``TrackConfig.facing``, passed
+   as ``travel``). Where the person walks (the blob moves by more than
    :data:`MOVING_MM` over :data:`MOTION_FRAMES` frames) the heading is taken
    within 90° of the direction of travel. Otherwise the best pose is put
    against its *twin* (:func:`coronal_twin`): the same joints reflected through

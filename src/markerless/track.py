@@ -440,7 +440,8 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
             say(f"{where}: the first pose is triangulated from keypoints/ (mean confidence {pose.confidence:.2f})"
                 f"{hint}")
         else:
-            doubt = "; the heading is ambiguous, check OUT/first_pose.csv" if pose.ambiguous else ""
+            doubt = ("; the heading is ambiguous: check OUT/first_pose.csv, and say which way the person faces with "
+                     "--facing if it is wrong" if pose.ambiguous and not config.facing else "")
             say(f"{where}: found the first pose from the images (markerless init), silhouette agreement "
                 f"{pose.confidence:.2f} ({pose.proportions} proportions){doubt}")
     model, state0, residuals = initial_subject(load_preset(config.body), pose.joints)
