@@ -76,7 +76,7 @@ _fk_one, _cone_starts, _view_terms = _DEV["_fk_one"], _DEV["_cone_starts"], _DEV
 def _likelihood_kernel(states, parents, offsets, dof_kind, dof_axis, dof_part, starts, segments, radii, depth_ratios,
                        Rv, tv, Kv, dist, sample_s, sample_q, Pe, edges, regions, sigma_g, sigma_r,
                        pixels_u, pixels_v, n_pixels, sigma_m, with_coverage,
-                       Rg, tg, c0, geo, ends, points, near, near_k, out):
+                       Rg, tg, c0, geo, ends, points, near_d2, near_w2, near_k, out):
     """Thread i: particle i // V in view i % V into ``out (V, N, K)``; the rest after ``with_coverage`` is scratch,
     one row per thread. See :func:`markerless.kernels.likelihood_parts` for the arguments."""
     i = cuda.grid(1)
@@ -95,7 +95,7 @@ def _likelihood_kernel(states, parents, offsets, dof_kind, dof_axis, dof_part, s
             geo[i, k, j] = 0.0
     _view_terms(v, Rg[i], c0[i], segments, radii, depth_ratios, Rv, tv, Kv, dist, sample_s, sample_q, Pe,
                 edges, regions, sigma_g, sigma_r, pixels_u, pixels_v, n_pixels, sigma_m, with_coverage,
-                geo[i], ends[i], points[i], near[i], near_k[i], row)
+                geo[i], ends[i], points[i], near_d2[i], near_w2[i], near_k[i], row)
 
 
 @cuda.jit
@@ -157,7 +157,7 @@ class LikelihoodKernel:
             self._scratch = (cuda.device_array((n_threads, K, 3, 3)), cuda.device_array((n_threads, K, 3)),
                              cuda.device_array((n_threads, K, 3)), cuda.device_array((n_threads, K, 10)),
                              cuda.device_array((n_threads, 2, 3)), cuda.device_array((n_threads, 5, S)),
-                             cuda.device_array((n_threads, 4, max(Q, 1))),
+                             cuda.device_array((n_threads, max(Q, 1))), cuda.device_array((n_threads, max(Q, 1))),
                              cuda.device_array((n_threads, max(Q, 1)), dtype=np.int64))
         return self._scratch
 

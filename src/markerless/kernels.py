@@ -126,51 +126,37 @@ def _axis_distance2(a0, a1, b0, b1, inv_len2, w0, w1, qu, qv):
 
 
 @nb.njit(**_SERIAL)
-def _charge_uncovered(geo, K, pu, pv, n_q, charge, near, near_k, out_n):
+def _charge_uncovered(geo, K, pu, pv, n_q, charge, near_d2, near_w2, near_k, out_n):
     """Add ``charge`` to ``out_n[k]`` (K,) for each coverage pixel (pu[q], pv[q]), q < n_q,
     that no part covers, k being the part nearest to it by distance / half-width.
 
-    Part by part over the pixels, without branches: LLVM vectorises the loop
+    Part by part over all pixels, without branches: LLVM vectorises the loop
     over pixels, as each part's geometry is read before it (read inside, it
-    could alias the scratch arrays). Ratios are compared squared and
-    cross-multiplied (d²/w² < d²'/w²' as d² · w²' < d²' · w²), so the loop has no
-    sqrt or division. The nearest part is the first of least ratio, as numpy's
-    argmin picks it; a pixel is covered when that ratio is below 1. Parts behind
-    the camera are never the nearest.
-
-    A pixel whose nearest part so far covers it is covered whatever the later parts
-    are, and takes no charge: after each part the pixels still uncovered are packed
-    to the front of the scratch, in their order, and only they go on to the next part
-    (the torso, part 0, covers most of a person). The charges are added in the
-    order of the pixels, as over all of them. Scratch, each of at least n_q: ``near
-    (4, Q)`` holds each pixel's u, v, and its nearest part's squared distance and
-    half-width; ``near_k`` that part.
+    could alias the scratch arrays). ``near_d2``, ``near_w2``, ``near_k`` (≥ n_q)
+    are scratch holding each pixel's nearest part so far and its squared
+    distance and half-width. Ratios are compared squared and cross-multiplied
+    (d²/w² < d²'/w²' as d² · w²' < d²' · w²), so the loop has no sqrt or
+    division. The nearest part is the first of least ratio, as numpy's argmin
+    picks it; a pixel is covered when that ratio is below 1. Parts behind the
+    camera are never the nearest.
     """
-    qu, qv, near_d2, near_w2 = near[0], near[1], near[2], near[3]
     for q in range(n_q):
-        qu[q] = pu[q]
-        qv[q] = pv[q]
         near_d2[q] = BIG
         near_w2[q] = 1.0
         near_k[q] = 0
-    n = n_q
     for k in range(K):
         if geo[k, 6] <= 0:
             continue
         a0, a1, b0, b1, inv_len2, w0, w1 = geo[k, 0], geo[k, 1], geo[k, 7], geo[k, 8], geo[k, 9], geo[k, 4], geo[k, 5]
-        for q in range(n):
-            d2, w2 = _axis_distance2(a0, a1, b0, b1, inv_len2, w0, w1, qu[q], qv[q])
+        for q in range(n_q):
+            d2, w2 = _axis_distance2(a0, a1, b0, b1, inv_len2, w0, w1, pu[q], pv[q])
             nearer = d2 * near_w2[q] < near_d2[q] * w2
             near_d2[q] = d2 if nearer else near_d2[q]
             near_w2[q] = w2 if nearer else near_w2[q]
             near_k[q] = k if nearer else near_k[q]
-        m = 0
-        for q in range(n):  # pack the uncovered pixels to the front: copy always, advance if uncovered
-            qu[m], qv[m], near_d2[m], near_w2[m], near_k[m] = qu[q], qv[q], near_d2[q], near_w2[q], near_k[q]
-            m += near_d2[q] >= near_w2[q]
-        n = m
-    for q in range(n):
-        out_n[near_k[q]] += charge
+    for q in range(n_q):
+        if near_d2[q] >= near_w2[q]:
+            out_n[near_k[q]] += charge
 
 
 @nb.njit(**_SERIAL)
@@ -184,7 +170,7 @@ def _cone_starts(Rg, tg, starts, K, c0):
 @nb.njit(**_SERIAL)
 def _view_terms(v, Rg, c0, segments, radii, depth_ratios, Rv, tv, Kv, dist, sample_s, sample_q, Pe,
                 edges, regions, sigma_g, sigma_r, pixels_u, pixels_v, n_pixels, sigma_m, with_coverage,
-                geo, ends, points, near, near_k, out_n):
+                geo, ends, points, near_d2, near_w2, near_k, out_n):
     """Add one particle's per-part terms in view v to ``out_n (K,)``: eq. (3), and the coverage term.
 
     ``Rg (K, 3, 3)`` and ``c0 (K, 3)`` are the particle's part rotations and cone
@@ -192,7 +178,7 @@ def _view_terms(v, Rg, c0, segments, radii, depth_ratios, Rv, tv, Kv, dist, samp
     at s along the axis, q · radius across it (edge points 2p and 2p + 1 on either
     side, then the region points); the rest of the arrays are scratch. The CPU
     kernel and the GPU kernel (:mod:`markerless.cuda_kernels`) both run this code.
-    (Some scratch comes packed, ``ends (2, 3)``, ``points (5, S)`` and ``near (4, Q)``, to keep the
+    (Some scratch comes packed, ``ends (2, 3)`` and ``points (5, S)``, to keep the
     helper under 30 arguments, which CPython would pass as ``*args``.)
     """
     cs, ce = ends[0], ends[1]
@@ -253,7 +239,7 @@ def _view_terms(v, Rg, c0, segments, radii, depth_ratios, Rv, tv, Kv, dist, samp
             geo[k, 9] = 1.0 / max(geo[k, 7] * geo[k, 7] + geo[k, 8] * geo[k, 8], 1e-9)
     if with_coverage:
         _charge_uncovered(geo, K, pixels_u[v], pixels_v[v], n_pixels[v],
-                          -0.5 / (max(n_pixels[v], 1) * sigma_m * sigma_m), near, near_k, out_n)
+                          -0.5 / (max(n_pixels[v], 1) * sigma_m * sigma_m), near_d2, near_w2, near_k, out_n)
 
 
 def sample_layout(edge_s: np.ndarray, region_s: np.ndarray, region_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -293,12 +279,13 @@ def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, sta
         ends = np.empty((2, 3))  # a part's axis ends, camera
         c0 = np.empty((K, 3))  # where each part's cone begins, world
         points = np.empty((5, S))  # one part's sample points (x, y, z) and their pixels (u, v)
-        near = np.empty((4, pixels_u.shape[1]))  # scratch of _charge_uncovered, per coverage pixel
+        near_d2 = np.empty(pixels_u.shape[1])  # scratch of _charge_uncovered, per coverage pixel
+        near_w2 = np.empty(pixels_u.shape[1])
         near_k = np.empty(pixels_u.shape[1], dtype=np.int64)
         _fk_one(states[n], parents, offsets, dof_kind, dof_axis, dof_part, Rg, tg)
         _cone_starts(Rg, tg, starts, K, c0)
         for v in range(V):
             _view_terms(v, Rg, c0, segments, radii, depth_ratios, Rv, tv, Kv, dist, sample_s, sample_q, Pe,
                         edges, regions, sigma_g, sigma_r, pixels_u, pixels_v, n_pixels, sigma_m, with_coverage,
-                        geo, ends, points, near, near_k, out[n])
+                        geo, ends, points, near_d2, near_w2, near_k, out[n])
     return out
