@@ -431,8 +431,8 @@ def init_command(
         init_overlay(sequence, tuple(names), model, state, frame, overlay, f"agreement {pose.confidence:.2f}")
     doubt = (" [yellow]The pose facing the other way scores almost as well: check the overlay; if it faces the "
              "wrong way, say which way with --facing.[/]" if pose.ambiguous and not facing else "")
-    console.print(f"frame {frame}: silhouette agreement {pose.confidence:.2f} ({pose.proportions} proportions); wrote [bold]{escape(str(target))}[/] "
-                  f"and [bold]{escape(str(overlay))}[/].{doubt}", highlight=False)
+    console.print(f"frame {frame}: silhouette agreement {pose.confidence:.2f} ({pose.proportions} proportions); "
+                  f"wrote [bold]{escape(str(target))}[/] and [bold]{escape(str(overlay))}[/].{doubt}", highlight=False)
 
 
 def _print_metrics(metrics) -> None:

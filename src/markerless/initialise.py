@@ -242,7 +242,11 @@ def locate_person(rig: Rig, masks: NDArray[np.bool_], settings: InitSettings = I
 # ------------------------------------------------------------------ sizes and prior
 
 
-def load_proportions(model: BodyModel) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+Proportions = tuple[NDArray[np.float64], NDArray[np.float64]]
+"""A body's lengths (K,) and offsets (K, 3) as fractions of its standing height."""
+
+
+def load_proportions(model: BodyModel) -> Proportions | None:
     """The proportions of the 15 joints on motion-capture skeletons shipped for ``model``'s preset:
     lengths ``(K,)`` and offsets ``(K, 3)`` as fractions of the standing height
     (``markerless/data/proportions_<name>.toml``, written by ``benchmarks/learn_proportions.py``
@@ -259,8 +263,7 @@ def load_proportions(model: BodyModel) -> tuple[NDArray[np.float64], NDArray[np.
     return lengths, offsets
 
 
-def sized_model(model: BodyModel, top: float, proportions: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
-                ) -> BodyModel:
+def sized_model(model: BodyModel, top: float, proportions: Proportions | None = None) -> BodyModel:
     """The preset scaled so that a person standing on the floor reaches ``top`` mm with the top of
     the head (the ankle at :data:`ANKLE_HEIGHT` of the height).
 
