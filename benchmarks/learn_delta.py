@@ -49,19 +49,31 @@ Units as in the state: radians for rotations, mm for translations.
 Written by: {command}"""
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def clip_arguments(description: str, what: str) -> argparse.ArgumentParser:
+    """The options of a script that learns ``what`` (``delta``, ``proportions``) of a body model from CMU clips."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--clips", nargs="+", default=list(TRAIN_CLIPS), help="CMU clip names (file stems)")
     parser.add_argument("--body", default="default", help="body-model preset (default: default)")
     parser.add_argument("--out", type=Path, default=None,
-                        help="TOML file to write (default: src/markerless/data/delta_<body>.toml)")
+                        help=f"TOML file to write (default: src/markerless/data/{what}_<body>.toml)")
     parser.add_argument("--mocap-dir", type=Path, default=None,
                         help="folder of the CMU BVH clips (default: $MARKERLESS_MOCAP_DIR, else ../shared/data/mocap/cmu)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def clip_folder(args: argparse.Namespace) -> Path | None:
+    """The folder of the clips that ``--mocap-dir`` or the defaults name; None (said on stderr) if there is none."""
     use_mocap_dir(args.mocap_dir)
     folder = mocap_dir()
     if folder is None:
         print(MOCAP_MISSING, file=sys.stderr)
+    return folder
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = clip_arguments(__doc__.split("\n\n")[0], "delta").parse_args(argv)
+    folder = clip_folder(args)
+    if folder is None:
         return 2
     model = load_preset(args.body)
     out = args.out or DATA / f"delta_{args.body}.toml"

@@ -25,36 +25,22 @@ Run from the repository root::
 
 from __future__ import annotations
 
-import argparse
-import sys
-from pathlib import Path
-
 import numpy as np
 
-from _common import MOCAP_MISSING, use_mocap_dir
-from learn_delta import DATA, FPS, TRAIN_CLIPS
+from learn_delta import DATA, FPS, clip_arguments, clip_folder
 from markerless.body import load_preset
 from markerless.body.fit import fit_subject
 from markerless.body.kinematics import standing_height
-from markerless.mocap import load_motion_joints, mocap_dir
+from markerless.mocap import load_motion_joints
 
 EVERY = 10
 """Frames between two fitted frames of a clip."""
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--clips", nargs="+", default=list(TRAIN_CLIPS), help="CMU clip names (file stems)")
-    parser.add_argument("--body", default="default", help="body-model preset (default: default)")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="TOML file to write (default: src/markerless/data/proportions_<body>.toml)")
-    parser.add_argument("--mocap-dir", type=Path, default=None,
-                        help="folder of the CMU BVH clips (default: $MARKERLESS_MOCAP_DIR, else ../shared/data/mocap/cmu)")
-    args = parser.parse_args(argv)
-    use_mocap_dir(args.mocap_dir)
-    folder = mocap_dir()
+    args = clip_arguments(__doc__.split("\n\n")[0], "proportions").parse_args(argv)
+    folder = clip_folder(args)
     if folder is None:
-        print(MOCAP_MISSING, file=sys.stderr)
         return 2
     model = load_preset(args.body)
     lengths, offsets = [], []
