@@ -183,6 +183,10 @@ def test_a_facing_hint_is_a_camera_an_axis_or_degrees():
     towards = rig.centers[0, :2] / np.linalg.norm(rig.centers[0, :2])
     np.testing.assert_allclose(facing_direction("C1", rig, person), towards)
     assert facing_direction("", rig, person) is None
+    assert facing_direction("C1", rig, None) is None  # checked only, with no person to face from
+    with pytest.raises(InputError, match="stands above the person") as err:
+        facing_direction("C1", rig, rig.centers[0] - [0.0, 0.0, 2000.0])
+    assert err.value.field == "facing"
     for bad in ("C9", "north", "nan"):
         with pytest.raises(InputError, match="C1, C2, C3, C4|finite") as err:
             facing_direction(bad, rig, person)
@@ -267,6 +271,7 @@ def test_the_facing_hint_turns_the_search_against_the_walk(seq, tmp_path):
     hint = f"{np.degrees(np.arctan2(back[1], back[0])):.1f}"
     res = CliRunner().invoke(app, ["init", str(seq), "--facing", hint, "--out", str(tmp_path / "init.csv")])
     assert res.exit_code == 0, res.output
+    assert "facing the other way" not in res.output  # told, it is never ambiguous
     joints = read_joints_csv(tmp_path / "init.csv")[1][0]
     left = joints[JOINT_INDEX["l_hip"], :2] - joints[JOINT_INDEX["r_hip"], :2]
     assert np.dot([left[1], -left[0]], back) > 0  # facing = left turned by -90°

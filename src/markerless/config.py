@@ -185,9 +185,9 @@ class TrackConfig:
     shape: str = setting("", "An earlier run's folder whose body radii this run takes (instead of fitting its own).",
                          cli="--shape")
     facing: str = setting("", "Which way the person faces at the start frame, for the first-pose search from the "
-                          "images: a camera's name (facing it), +x, -x, +y, -y, or a heading in degrees (0: +x, "
-                          "90: +y). Default: from the person's walk, else the silhouettes alone (front and back "
-                          "look alike).", cli="--facing")
+                          "images: a camera's name (facing it; names are read first), +x, -x, +y, -y, or a heading in "
+                          "degrees (0: +x, 90: +y). Default: from the person's walk, else the silhouettes alone "
+                          "(front and back look alike).", cli="--facing")
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -50,7 +50,7 @@ from markerless.likelihood import FrameScore, make_likelihood
 from markerless.observe import iter_observations
 from markerless.outline import render_silhouettes
 
-__all__ = ["FACING_AXES", "FirstPose", "check_init_joints", "facing_direction", "find_first_pose", "first_pose",
+__all__ = ["FACING_AXES", "NEAR_MM", "FirstPose", "check_init_joints", "facing_direction", "find_first_pose", "first_pose",
            "search_seed", "write_init"]
 
 SEARCH_STREAM = 1
@@ -83,24 +83,34 @@ class FirstPose:
 FACING_AXES = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
 """The world axes a ``facing`` hint may name."""
 
+NEAR_MM = 100.0
+"""A camera nearer than this to the person on the floor gives no direction to face."""
 
-def facing_direction(facing: str, rig: Rig, centre: NDArray[np.float64]) -> NDArray[np.float64] | None:
+
+def facing_direction(facing: str, rig: Rig, centre: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
     """The direction on the floor (2,) that a person at ``centre (3,)`` faces, by the hint ``facing``
-    (``TrackConfig.facing``: a camera of ``rig``, which he faces, a world axis of :data:`FACING_AXES`,
-    or a heading in degrees from +x towards +y); None for no hint.
+    (``TrackConfig.facing``), read in this order: a camera of ``rig`` (he faces it), a world axis
+    of :data:`FACING_AXES`, or a heading in degrees from +x towards +y. None for no hint, and
+    for a camera when ``centre`` is None (the hint only checked).
 
     Raises
     ------
     InputError
-        (field ``facing``) For anything else, naming the cameras.
+        (field ``facing``) For anything else, naming the cameras; for a camera that stands
+        within :data:`NEAR_MM` of the person on the floor (above him: no direction).
     """
     if not facing:
         return None
+    if facing in rig.names:
+        if centre is None:
+            return None
+        towards = rig.centers[list(rig.names).index(facing), :2] - np.asarray(centre, float)[:2]  # (2,)
+        if np.hypot(*towards) < NEAR_MM:
+            raise InputError(f"camera {facing!r} stands above the person: name another camera, an axis or a "
+                             "heading", field="facing")
+        return towards / np.hypot(*towards)
     if facing in FACING_AXES:
         return np.array(FACING_AXES[facing])
-    if facing in rig.names:
-        towards = rig.centers[list(rig.names).index(facing), :2] - np.asarray(centre, float)[:2]
-        return towards / max(float(np.hypot(*towards)), 1e-9)
     try:
         heading = np.deg2rad(float(facing))
     except ValueError:
@@ -186,12 +196,13 @@ def _search_body(score: FrameScore, model: BodyModel, blob_centre: NDArray[np.fl
                  motions: tuple[NDArray[np.float64], ...], settings: InitSettings
                  ) -> tuple[NDArray[np.float64], float, float]:
     """The best state (D,) of one sized body, its score, and the best score of a pose facing the
-    other way (:mod:`markerless.initialise`, steps 3 and 4)."""
+    other way (:mod:`markerless.initialise`, steps 3 and 4). blob_centre (3,) mm; travel (2,) the
+    direction to face, or None."""
     found = search_pose(score, model, prior_states(model, motions), blob_centre, rng, settings, travel)
     state, best = found.state, found.log_likelihood
     iyaw = model.dof_index("root_yaw")
-    facing = np.cos(found.sector_states[:, iyaw] - state[iyaw])  # (S,) against the winner's heading
-    rival = float(found.sector_scores[facing < 0].max(initial=-np.inf))
+    cos_to_best = np.cos(found.sector_states[:, iyaw] - state[iyaw])  # (S,) against the winner's heading
+    rival = float(found.sector_scores[cos_to_best < 0].max(initial=-np.inf))
     if travel is None:  # nothing tells the heading: the twin facing the other way (step 4)
         twin, twin_score, _ = refine(score, model, coronal_twin(model, state), rng, settings)
         if twin_score > best:
@@ -206,9 +217,13 @@ def find_first_pose(sequence: Sequence, frame: int, views: tuple[str, ...], conf
     """The person's pose at ``frame`` from the images alone (:mod:`markerless.initialise`).
 
     Each body of :func:`~markerless.initialise.sized_bodies` is searched in turn, from the
-    same generator; the best-scoring pose wins. Returns the pose, the sized model it was
-    found with and its state (D,). ``motions``: extra prior clips, ``(F, 15, 3)`` joints each.
+    same generator; the best-scoring pose wins. It is ambiguous when, with no ``facing``
+    hint, a pose facing the other way, of either body, scores within
+    :data:`~markerless.initialise.AMBIGUOUS_MARGIN` of it. Returns the pose, the sized model
+    it was found with and its state (D,). ``motions``: extra prior clips, ``(F, 15, 3)``
+    joints each.
     """
+    facing_direction(config.facing, sequence.rig, None)  # a bad hint fails before the search
     rig = sequence.rig.subset(list(views))
     obs = _masks(sequence, config, views, frame)
     blob = locate_person(rig, obs.masks, settings, frame=frame)
@@ -221,17 +236,20 @@ def find_first_pose(sequence: Sequence, frame: int, views: tuple[str, ...], conf
             moved = np.zeros(3)
         if np.hypot(moved[0], moved[1]) > MOVING_MM:
             travel = moved[:2] / np.hypot(moved[0], moved[1])
-    best = None
+    found = []  # (name, model, state, score, rival) per body
     for name, model in sized_bodies(load_preset(config.body), blob.top).items():
         score = FrameScore(make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device),
                            obs)
-        state, value, rival = _search_body(score, model, blob.centre, travel, rng, motions, settings)
-        if best is None or value > best[2]:
-            best = (name, model, value, state, rival)
-    name, model, value, state, rival = best
+        found.append((name, model, *_search_body(score, model, blob.centre, travel, rng, motions, settings)))
+    name, model, state, value, rival = max(found, key=lambda f: f[3])  # the first of the best
+    iyaw = model.dof_index("root_yaw")
+    for _, other, x, other_value, _ in found:  # the other body's pose facing the other way rivals it too
+        if np.cos(x[other.dof_index("root_yaw")] - state[iyaw]) < 0:
+            rival = max(rival, other_value)
     dice = silhouette_dice(render_silhouettes(model, state, rig), obs.masks)
     pose = FirstPose(frame=frame, joints=joint_positions(model, state[None])[0], source="search",
-                     confidence=dice, ambiguous=rival > value - AMBIGUOUS_MARGIN, proportions=name)
+                     confidence=dice, ambiguous=not config.facing and rival > value - AMBIGUOUS_MARGIN,
+                     proportions=name)
     return pose, model, state
 
 
@@ -239,7 +257,7 @@ def first_pose(sequence: Sequence, config: TrackConfig, views: tuple[str, ...]) 
     """The pose at frame ``config.start``: the file's row for that frame, else the keypoints', else found
     from the images (the module docstring's order)."""
     rig = sequence.rig.subset(list(views))
-    facing_direction(config.facing, sequence.rig, np.zeros(3))  # a bad hint is an error, file or not
+    facing_direction(config.facing, sequence.rig, None)  # a bad hint is an error, file or not
     pose = _from_file(sequence, config.start, rig) or _from_keypoints(sequence, config.start, views)
     if pose is None:
         pose = find_first_pose(sequence, config.start, views, config, search_seed(config.seed))[0]

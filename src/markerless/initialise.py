@@ -254,13 +254,26 @@ def load_proportions(model: BodyModel) -> Proportions | None:
     ref = resources.files("markerless.data").joinpath(f"proportions_{model.name}.toml")
     if not ref.is_file():
         return None
-    table = tomllib.loads(ref.read_text(encoding="utf-8"))
+    try:
+        table = tomllib.loads(ref.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"is not valid TOML: {err}", path=str(ref)) from None
     missing = [p.name for p in model.parts if p.name not in table]
     if missing:
         raise InputError(f"has no proportions for the parts {missing}", path=str(ref))
-    lengths = np.array([float(table[p.name]["length"]) for p in model.parts])
-    offsets = np.array([[float(v) for v in table[p.name]["offset"]] for p in model.parts])
-    return lengths, offsets
+    lengths, offsets = [], []
+    for p in model.parts:
+        entry = table[p.name]
+        try:
+            lengths.append(float(entry["length"]))
+            offsets.append([float(v) for v in entry["offset"]])
+        except (KeyError, TypeError, ValueError):
+            raise InputError("needs a number length and an offset of 3 numbers", path=str(ref),
+                             field=p.name) from None
+        if len(offsets[-1]) != 3:
+            raise InputError(f"needs an offset of 3 numbers, got {len(offsets[-1])}", path=str(ref),
+                             field=f"{p.name}.offset")
+    return np.array(lengths), np.array(offsets)
 
 
 def sized_model(model: BodyModel, top: float, proportions: Proportions | None = None) -> BodyModel:
@@ -285,7 +298,9 @@ def sized_model(model: BodyModel, top: float, proportions: Proportions | None = 
 def sized_bodies(model: BodyModel, top: float) -> dict[str, BodyModel]:
     """The bodies a first-pose search tries, sized to ``top`` (:func:`sized_model`): ``"preset"``, the
     preset's own proportions, and ``"mocap"``, those of motion-capture skeletons where they ship
-    (:func:`load_proportions`). The likelihood chooses between them (module docstring, step 2)."""
+    (:func:`load_proportions`). The likelihood chooses between them (module docstring, step 2);
+    the preset comes first, so that where its body wins a search gives what it gave before the
+    second body (its draws come first from the generator)."""
     bodies = {"preset": sized_model(model, top)}
     proportions = load_proportions(model)
     if proportions is not None:

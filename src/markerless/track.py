@@ -441,7 +441,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
                 f"{hint}")
         else:
             doubt = ("; the heading is ambiguous: check OUT/first_pose.csv, and say which way the person faces with "
-                     "--facing if it is wrong" if pose.ambiguous and not config.facing else "")
+                     "--facing if it is wrong" if pose.ambiguous else "")
             say(f"{where}: found the first pose from the images (markerless init), silhouette agreement "
                 f"{pose.confidence:.2f} ({pose.proportions} proportions){doubt}")
     model, state0, residuals = initial_subject(load_preset(config.body), pose.joints)
@@ -454,6 +454,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
     recorder = _Recorder(model, len(views), flt.scored)
     extra = dict(init_residuals_mm=residuals, init_frame=np.array(pose.frame), init_source=np.array(pose.source),
                  init_confidence=np.array(pose.confidence), init_ambiguous=np.array(pose.ambiguous),
+                 init_proportions=np.array(pose.proportions),
                  initial_state=state0, delta=delta, views=np.array(views), fps=np.array(float(sequence.fps)),
                  likelihood_backend=np.array(likelihood.backend), shape_radius_factor=radius_factor,
                  **subject_arrays(model, config.body))
