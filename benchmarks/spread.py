@@ -3,9 +3,10 @@
 Two uses, both on sequences with ground truth:
 
     # design, on the TUNING set: track with a collector that keeps each frame's scored states,
-    # then score variants of the measure offline (tempered weights at several β, states within Δ
-    # log units of the best), all from the same runs
-    python benchmarks/spread.py design SEQ [SEQ ...] [--frames 60] [--seeds 0]
+    # then score variants of the measure (markerless.confidence: the whole body's weights over
+    # every state it scored, the measure before 2026-12-24; per-part weights over the
+    # hierarchical filter's coarse set at several β; the larger of the two), all from the same runs
+    python benchmarks/spread.py design SEQ [SEQ ...] [--frames 100] [--seeds 0]
 
     # report, on finished runs (e.g. the unseen family's): the spread written in track.npz
     python benchmarks/spread.py report RUN:SEQ [RUN:SEQ ...]
@@ -27,13 +28,13 @@ from scipy.stats import spearmanr
 from _common import truth_errors
 
 from markerless.body import joint_positions
-from markerless.confidence import joint_spread
+from markerless.confidence import SPREAD_BETA, joint_spread
+from markerless.filters import HierarchicalParticleFilter
 from markerless.io.joints_csv import read_joints_csv
 from markerless.joints import JOINT_NAMES
 from markerless.track import TrackConfig, track_sequence
 
-BETAS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
-WITHIN = (0.5, 1.0, 2.0, 4.0)
+BETAS = (1.0, 2.0, 3.0, 5.0, 8.0, 12.0)
 
 
 def _errors(out: Path, seq: Path) -> np.ndarray:
@@ -41,10 +42,19 @@ def _errors(out: Path, seq: Path) -> np.ndarray:
     return truth_errors(seq, *read_joints_csv(out / "joints3d.csv"))
 
 
-def _within(joints: np.ndarray, ll: np.ndarray, centre: np.ndarray, delta: float) -> np.ndarray:
-    """(J,) RMS distance from the estimate of the states within ``delta`` log units of the best."""
-    near = ll >= np.nanmax(ll) - delta
-    return np.sqrt(((joints[near] - centre) ** 2).sum(-1).mean(0))
+def _variants(step, model) -> dict[str, np.ndarray]:
+    """(J,) spreads of one step of the hierarchical filter, by each variant of the measure."""
+    centre = joint_positions(model, step.estimate[None])[0]
+    states, ll = HierarchicalParticleFilter.scored(step)
+    part_states, parts = HierarchicalParticleFilter.scored_parts(step)
+    every, coarse = joint_positions(model, states), joint_positions(model, part_states)  # (S, J, 3), (N, J, 3)
+    per_joint = parts[:, list(model.joint_parts)]  # (N, J)
+    body = joint_spread(every, ll, centre, SPREAD_BETA)
+    rows = {f"whole body, every state scored, β={SPREAD_BETA:g} (before 2026-12-24)": body}
+    for b in BETAS:
+        rows[f"per part, coarse set, β={b:g}"] = part = joint_spread(coarse, per_joint, centre, b)
+        rows[f"the larger of the two, β={b:g} (eq. 3)"] = np.fmax(body, part)
+    return rows
 
 
 def design(seqs: list[Path], frames: int, seeds: list[int], out_root: Path) -> int:
@@ -52,37 +62,19 @@ def design(seqs: list[Path], frames: int, seeds: list[int], out_root: Path) -> i
     errors = []
     for seq in seqs:
         for seed in seeds:
-            clouds = []
+            rows: dict[str, list] = {}
 
-            def keep(f, obs, step, model, rig, clouds=clouds):
-                from markerless.filters import HierarchicalParticleFilter
-
-                states, ll = HierarchicalParticleFilter.scored(step)
-                n_coarse = len(step.diagnostics["coarse_particles"])
-                clouds.append((joint_positions(model, states).astype(np.float32), ll,
-                               joint_positions(model, step.estimate[None])[0], n_coarse))
+            def keep(f, obs, step, model, rig, rows=rows):
+                for name, value in _variants(step, model).items():
+                    rows.setdefault(name, []).append(value)
 
             out = out_root / f"{seq.name}_{seed}"
             track_sequence(seq, out, TrackConfig(seed=seed, stop=frames, views=("C1", "C2", "C3", "C4")),
-                           collectors=[keep])
+                           collectors=[keep], overwrite=True)
             errors.append(_errors(out, seq))
-            np.savez_compressed(out / "clouds.npz", joints=np.stack([c[0] for c in clouds]),
-                                log_likelihood=np.stack([c[1] for c in clouds]),
-                                centre=np.stack([c[2] for c in clouds]), n_coarse=clouds[0][3], error=errors[-1])
-            rows: dict[str, list] = {}
-            for J, ll, centre, n_coarse in clouds:
-                for b in BETAS:
-                    rows.setdefault(f"tempered β={b:g}", []).append(joint_spread(J, ll, centre, b))
-                for d in WITHIN:
-                    rows.setdefault(f"within {d:g} log units", []).append(_within(J, ll, centre, d))
-                for b in (1.0, 2.0):
-                    rows.setdefault(f"fine rounds and limb search only, β={b:g}", []).append(
-                        joint_spread(J[n_coarse:], ll[n_coarse:], centre, b))
-                    rows.setdefault(f"coarse set only, β={b:g}", []).append(
-                        joint_spread(J[:n_coarse], ll[:n_coarse], centre, b))
             for name, values in rows.items():
                 variants.setdefault(name, []).append(np.array(values))
-            print(f"tracked {seq.name} seed {seed}: {len(clouds)} frames, 3D error {errors[-1].mean():.1f} mm",
+            print(f"tracked {seq.name} seed {seed}: {len(errors[-1])} frames, 3D error {errors[-1].mean():.1f} mm",
                   flush=True)
     error = np.concatenate(errors).ravel()
     print("\n| measure | Spearman (all runs pooled) | per run |\n|---|---|---|")
@@ -119,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="mode", required=True)
     d = sub.add_parser("design", help="variants of the measure on freshly tracked sequences (the tuning set)")
     d.add_argument("seqs", nargs="+", type=Path)
-    d.add_argument("--frames", type=int, default=60)
+    d.add_argument("--frames", type=int, default=100)
     d.add_argument("--seeds", type=int, nargs="+", default=[0])
     d.add_argument("--out", type=Path, default=Path("/tmp/markerless-spread"))
     r = sub.add_parser("report", help="the spread of finished runs, RUN:SEQ pairs")

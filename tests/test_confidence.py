@@ -7,7 +7,7 @@ import pytest
 
 from markerless.body import joint_positions, load_preset
 from markerless.cameras import default_rig
-from markerless.confidence import joint_spread
+from markerless.confidence import frame_spread, joint_spread
 from markerless.config import TrackConfig, hpf_settings
 from markerless.filters import FILTERS, HierarchicalParticleFilter
 from markerless.joints import JOINT_INDEX
@@ -24,6 +24,10 @@ def test_joint_spread_is_the_tempered_rms_distance_from_the_estimate():
     # β = 2 squares the likelihood ratio: weights 4 : 1
     np.testing.assert_allclose(joint_spread(joints, ll, centre, beta=2.0), [np.sqrt(25 / 5), np.sqrt(36 / 5)])
     assert np.isnan(joint_spread(joints, np.full(3, -np.inf), centre)).all()
+    # per joint (S, J): each joint weighs the states by its own column; a column without a finite value is NaN
+    per_joint = np.stack([ll, [-np.inf, 0.0, -np.inf]], axis=1)
+    np.testing.assert_allclose(joint_spread(joints, per_joint, centre, beta=1.0), [np.sqrt(25 / 3), 6.0])
+    assert np.isnan(joint_spread(joints, np.stack([ll, np.full(3, np.nan)], axis=1), centre))[1]
     with pytest.raises(ValueError):
         joint_spread(joints, ll[:2], centre)
     with pytest.raises(ValueError):
@@ -45,11 +49,15 @@ def test_every_filter_reports_the_states_it_scored(name):
     states, ll = flt.scored(step)
     assert states.shape[1] == model.D and ll.shape == (len(states),) and np.isfinite(ll).all()
     np.testing.assert_allclose(score(states[-5:]).total, ll[-5:])  # what was scored, as it was scored
+    states, parts = flt.scored_parts(step)
+    assert states.shape[1] == model.D and parts.shape == (len(states), model.K) and np.isfinite(parts).all()
+    np.testing.assert_allclose(score(states[-5:]).parts, parts[-5:])
 
 
 def test_the_spread_grows_where_the_silhouettes_cannot_tell():
     """A forearm folded across the belly lies inside the torso's outline in the front and back views:
-    the right elbow's spread grows against the arm held out to the side; the left arm's stays."""
+    after a few frames of the same images, the right elbow's and wrist's spread grow against the arm
+    held out to the side; the left arm's stays."""
     model, rig = load_preset("default"), default_rig(4)
     lik = SilhouetteLikelihood(model, rig)
     settings = hpf_settings(TrackConfig(), n_views=4)
@@ -66,10 +74,14 @@ def test_the_spread_grows_where_the_silhouettes_cannot_tell():
         for seed in range(4):
             flt = HierarchicalParticleFilter(model, None, settings)
             flt.initialise(x, np.random.default_rng(seed))
-            step = flt.step(score)
+            for _ in range(8):  # the coarse set spreads from the point it starts at
+                step = flt.step(score)
             states, ll = flt.scored(step)
-            runs.append(joint_spread(joint_positions(model, states), ll, joint_positions(model, step.estimate[None])[0]))
+            part_states, parts = flt.scored_parts(step)
+            runs.append(frame_spread(joint_positions(model, step.estimate[None])[0], joint_positions(model, states),
+                                     ll, joint_positions(model, part_states), parts[:, list(model.joint_parts)]))
         spread[name] = np.mean(runs, axis=0)
-    r, l = JOINT_INDEX["r_elbow"], JOINT_INDEX["l_elbow"]
+    r, w, l = JOINT_INDEX["r_elbow"], JOINT_INDEX["r_wrist"], JOINT_INDEX["l_elbow"]
     assert spread["belly"][r] > 1.2 * spread["side"][r], spread
+    assert spread["belly"][w] > 1.2 * spread["side"][w], spread
     assert 0.75 < spread["belly"][l] / spread["side"][l] < 1.33, spread

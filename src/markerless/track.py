@@ -33,7 +33,7 @@ import numpy as np
 from markerless.body import BodyModel, joint_positions, load_preset
 from markerless.body.fit import fit_subject
 from markerless.config import TrackConfig, make_filter
-from markerless.confidence import joint_spread
+from markerless.confidence import frame_spread
 from markerless.dynamics import load_delta
 from markerless.errors import InputError
 from markerless.export import write_model_bvh
@@ -183,15 +183,16 @@ def angles_row(model: BodyModel, frame: int, state: np.ndarray) -> list:
 class _Recorder:
     """The per-frame results of a run so far, as lists that become ``track.npz`` arrays.
 
-    Each frame's joint spread (:func:`markerless.confidence.joint_spread`) is computed
-    here from the states the filter scored (``scored(step)``), and the clouds are let go.
+    Each frame's joint spread (:func:`markerless.confidence.frame_spread`) is computed
+    here from the states the filter scored (``scored(step)``, ``scored_parts(step)``), and
+    the clouds are let go.
     """
 
     KEYS = ("frames", "states", "log_likelihood", "n_evaluations", "seconds", "empty_views", "damaged_images",
             "joint_spread_mm", "off_silhouettes", "lost", "recovered")
 
-    def __init__(self, model: BodyModel, n_views: int, scored: Callable) -> None:
-        self.model, self.n_views, self.scored = model, n_views, scored
+    def __init__(self, model: BodyModel, n_views: int, scored: Callable, scored_parts: Callable) -> None:
+        self.model, self.n_views, self.scored, self.scored_parts = model, n_views, scored, scored_parts
         self.lists: dict[str, list] = {k: [] for k in self.KEYS}
         self.diags: dict[str, list] = {}
 
@@ -199,10 +200,13 @@ class _Recorder:
         return len(self.lists["frames"])
 
     def spread(self, step) -> np.ndarray:
-        """``(J,)`` mm: the step's joint spread, from the states ``scored(step)`` returns."""
-        states, ll = self.scored(step)
+        """``(J,)`` mm: the step's joint spread, from the states ``scored(step)`` and
+        ``scored_parts(step)`` return."""
+        states, ll = self.scored(step)  # (S, D), (S,)
+        part_states, parts = self.scored_parts(step)  # (S', D), (S', K)
         centre = joint_positions(self.model, step.estimate[None])[0]
-        return joint_spread(joint_positions(self.model, states), ll, centre)
+        return frame_spread(centre, joint_positions(self.model, states), ll, joint_positions(self.model, part_states),
+                            parts[:, list(self.model.joint_parts)])
 
     def append(self, f: int, step, seconds: float, empty_views: int, damaged: np.ndarray,
                track: tuple[float, bool, bool]) -> None:
@@ -451,7 +455,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
     model, radius_factor = body_shape(sequence, tuple(views), config, model, state0, delta, plates)
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     flt = make_filter(config, model, delta, n_views=len(views))
-    recorder = _Recorder(model, len(views), flt.scored)
+    recorder = _Recorder(model, len(views), flt.scored, flt.scored_parts)
     extra = dict(init_residuals_mm=residuals, init_frame=np.array(pose.frame), init_source=np.array(pose.source),
                  init_confidence=np.array(pose.confidence), init_ambiguous=np.array(pose.ambiguous),
                  init_proportions=np.array(pose.proportions),

@@ -125,8 +125,8 @@ class AnnealedParticleFilter(ParticleSetFilter):
     ----------------
     ``betas (L,)``, ``survival_rates (L,)`` (measured D(β_m) per layer),
     ``noise_std (L, D)`` (σ_m), ``layer_best_log_likelihood (L,)``,
-    ``particles (N, D)``, ``log_weights (N,)`` and ``log_likelihood (N,)`` (untempered)
-    of the last layer.
+    ``particles (N, D)``, ``log_weights (N,)``, ``log_likelihood (N,)`` (untempered)
+    and ``parts (N, K)`` (per part) of the last layer.
 
     ``StepResult.log_likelihood`` is the estimate's own with
     ``score_estimate``, else that of the best particle of the last layer.
@@ -150,7 +150,8 @@ class AnnealedParticleFilter(ParticleSetFilter):
         x = self._select_and_predict(cfg.resampling, cfg.A, self.noise_std[0])  # eq. (2), σ_0 = noise_scale · δ
         betas, survival, best_ll = np.empty(L), np.empty(L), np.empty(L)
         for m in range(L):
-            ll = as_log_weights(self._evaluate(score, x).total)  # (N,) log p(Z | x)
+            res = self._evaluate(score, x)
+            ll = as_log_weights(res.total)  # (N,) log p(Z | x)
             beta = beta_for_survival(ll, cfg.survival_rate, beta_max=cfg.beta_max)  # D(β ℓ) = α
             betas[m], survival[m], best_ll[m] = beta, survival_rate(ll, beta), ll.max()
             finite = np.isfinite(ll)  # impossible particles keep weight 0 even at β = 0
@@ -174,6 +175,7 @@ class AnnealedParticleFilter(ParticleSetFilter):
                 "particles": x.copy(),
                 "log_weights": lw.copy(),
                 "log_likelihood": ll.copy(),
+                "parts": res.parts,
             },
         )
 
@@ -181,3 +183,8 @@ class AnnealedParticleFilter(ParticleSetFilter):
     def scored(step: StepResult) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The last layer's N particles ``(N, D)`` and their (untempered) log-likelihoods ``(N,)``."""
         return step.diagnostics["particles"], step.diagnostics["log_likelihood"]
+
+    @staticmethod
+    def scored_parts(step: StepResult) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The last layer's N particles ``(N, D)`` and their per-part log-likelihoods ``(N, K)``."""
+        return step.diagnostics["particles"], step.diagnostics["parts"]

@@ -167,6 +167,15 @@ class Filter(ABC):
         """
         raise NotImplementedError("this filter does not report the states it scored")
 
+    @staticmethod
+    def scored_parts(step: StepResult) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """States a step scored with their per-part log-likelihoods: ``(S', D)`` and ``(S', K)``.
+
+        What :mod:`markerless.confidence` weighs joint by joint; each filter says which
+        of its clouds these are.
+        """
+        raise NotImplementedError("this filter does not report the per-part log-likelihoods it scored")
+
     # --------------------------------------------------------- checkpoints
     def get_state(self) -> dict[str, np.ndarray]:
         """Copies of the arrays that define the filter between frames.

@@ -107,8 +107,8 @@ class Condensation(ParticleSetFilter):
 
     Step diagnostics
     ----------------
-    ``particles (N, D)`` the weighted cloud, ``log_weights (N,)``,
-    ``ess ()`` its effective sample size, ``best_log_likelihood ()``.
+    ``particles (N, D)`` the weighted cloud, ``log_weights (N,)``, ``parts (N, K)``
+    their per-part log-likelihoods, ``ess ()`` its effective sample size, ``best_log_likelihood ()``.
 
     ``StepResult.log_likelihood`` is the estimate's own with
     ``score_estimate``, else the best particle's.
@@ -128,13 +128,19 @@ class Condensation(ParticleSetFilter):
         """The N particles ``(N, D)`` and their log-likelihoods ``(N,)``."""
         return step.diagnostics["particles"], step.diagnostics["log_weights"]
 
+    @staticmethod
+    def scored_parts(step: StepResult) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The N particles ``(N, D)`` and their per-part log-likelihoods ``(N, K)``."""
+        return step.diagnostics["particles"], step.diagnostics["parts"]
+
     def step(self, score: ScoreFn) -> StepResult:
         """Select, predict, measure, estimate (Isard & Blake 1998, §4)."""
         self._require_initialised()
         cfg = self.settings
         # select by π(t−1), then eq. (2): s + A (X̂(t) − X̂(t−1)) + B ω, clipped to the limits
         s = self._select_and_predict(cfg.resampling, cfg.A, cfg.noise_scale * self.delta)
-        lw = as_log_weights(self._evaluate(score, s).total)  # (N,) π ∝ p(Z | s), NaN -> -inf
+        res = self._evaluate(score, s)
+        lw = as_log_weights(res.total)  # (N,) π ∝ p(Z | s), NaN -> -inf
         W = normalise(lw)
         best = int(np.argmax(lw))
         estimate = weighted_mean(s, W) if cfg.estimator == "mean" else s[best].copy()
@@ -144,6 +150,7 @@ class Condensation(ParticleSetFilter):
             diagnostics={
                 "particles": s.copy(),
                 "log_weights": lw.copy(),
+                "parts": res.parts,
                 "ess": np.asarray(ess(lw)),
                 "best_log_likelihood": np.asarray(lw[best]),
             },

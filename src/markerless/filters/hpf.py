@@ -327,10 +327,11 @@ class HierarchicalParticleFilter(ParticleSetFilter):
     ----------------
     ``coarse_estimate (D,)`` X̂_c; ``coarse_log_likelihood ()``;
     ``n_unique_coarse ()`` distinct coarse states scored; ``coarse_particles
-    (N, D)`` and ``coarse_log_weights (N,)``; ``coarse_ess ()``;
-    ``fine_particles (M, D)``; ``fine_log_likelihood (M,)`` (totals; with
-    several fine rounds, those of the last round, whose row 0 is the previous
-    round's estimate); ``tried_particles (M, D)`` and ``tried_log_likelihood (M,)``:
+    (N, D)`` and ``coarse_log_weights (N,)`` (after the feedback); ``coarse_ess ()``;
+    ``coarse_scored (N, D)`` and ``coarse_scored_parts (N, K)``: the coarse set as it was
+    scored, before the feedback, and its per-part log-likelihoods; ``fine_particles (M, D)``;
+    ``fine_log_likelihood (M,)`` (totals; with several fine rounds, those of the last round,
+    whose row 0 is the previous round's estimate); ``tried_particles (M, D)`` and ``tried_log_likelihood (M,)``:
     every fine round's particles and the limb search's draws, with their totals; ``chosen (K,)`` the fine candidate that gave each part its degrees of
     freedom (for "tree": in that part's depth pass; for "greedy": -1 where the part
     kept its starting value); ``n_evaluations_tree ()`` (the extra evaluations of "tree" or "greedy");
@@ -369,9 +370,11 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         s = self._select_and_predict(cfg.resampling, cfg.A, cfg.noise_scale * self.delta)
         s = quantise(s, self.grid_step, self.lower, self.upper)  # §2.1.1: snap to cell centres
         unique, inverse = unique_states(s)  # each distinct quantised state is scored once
-        lw_unique = as_log_weights(self._evaluate(score, unique).total)  # CalcWeight, eq. (3)
+        coarse = self._evaluate(score, unique)
+        lw_unique = as_log_weights(coarse.total)  # CalcWeight, eq. (3)
         n_eval += len(unique)
         lw = lw_unique[inverse]  # (N,) log π_j(t+1)
+        scored, scored_parts = s, coarse.parts[inverse]  # (N, D), (N, K): the coarse set as scored
         j = int(np.argmax(lw))  # eq. (4): j = argmax π_j
         x_c = s[j].copy()  # SubEstState: X̂_c(t+1) = s_j(t+1)
 
@@ -427,6 +430,8 @@ class HierarchicalParticleFilter(ParticleSetFilter):
                 "coarse_particles": s.copy(),
                 "coarse_log_weights": lw.copy(),
                 "coarse_ess": np.asarray(ess(lw)),
+                "coarse_scored": scored,
+                "coarse_scored_parts": scored_parts,
                 "fine_particles": y,
                 "fine_log_likelihood": fine.total,
                 "tried_particles": np.concatenate([t[0] for t in tried]),
@@ -444,6 +449,12 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         d = step.diagnostics
         states = np.concatenate([d["coarse_particles"], d["tried_particles"], step.estimate[None]])
         return states, np.concatenate([d["coarse_log_weights"], d["tried_log_likelihood"], [step.log_likelihood]])
+
+    @staticmethod
+    def scored_parts(step: StepResult) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The coarse set as it was scored, before the feedback: ``(N, D)`` and its per-part
+        log-likelihoods ``(N, K)``."""
+        return step.diagnostics["coarse_scored"], step.diagnostics["coarse_scored_parts"]
 
     def _explore(self, y: NDArray[np.float64], n_wide: int, rng: np.random.Generator) -> None:
         """Redraw one rotation of each of the last ``n_wide`` rows of ``y (m, D)``
