@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from markerless.body import joint_positions, load_preset
+from markerless.body import load_preset
 from markerless.cameras import default_rig
 from markerless.confidence import frame_spread, joint_spread
 from markerless.config import TrackConfig, hpf_settings
@@ -76,10 +76,7 @@ def test_the_spread_grows_where_the_silhouettes_cannot_tell():
             flt.initialise(x, np.random.default_rng(seed))
             for _ in range(8):  # the coarse set spreads from the point it starts at
                 step = flt.step(score)
-            states, ll = flt.scored(step)
-            part_states, parts = flt.scored_parts(step)
-            runs.append(frame_spread(joint_positions(model, step.estimate[None])[0], joint_positions(model, states),
-                                     ll, joint_positions(model, part_states), parts[:, list(model.joint_parts)]))
+            runs.append(frame_spread(model, step.estimate, *flt.scored(step), *flt.scored_parts(step)))
         spread[name] = np.mean(runs, axis=0)
     r, w, l = JOINT_INDEX["r_elbow"], JOINT_INDEX["r_wrist"], JOINT_INDEX["l_elbow"]
     assert spread["belly"][r] > 1.2 * spread["side"][r], spread

@@ -57,6 +57,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from markerless.body import BodyModel, joint_positions
+
 __all__ = ["PART_BETA", "SPREAD_BETA", "frame_spread", "joint_spread"]
 
 SPREAD_BETA = 1.0
@@ -106,23 +108,27 @@ def joint_spread(joints: np.ndarray, log_likelihood: np.ndarray, centre: np.ndar
         return np.sqrt((w * d2).sum(axis=0) / total)  # eq. (2); 0/0 = NaN where no weight
 
 
-def frame_spread(centre: np.ndarray, joints: np.ndarray, log_likelihood: np.ndarray, part_joints: np.ndarray,
-                 part_log_likelihood: np.ndarray) -> np.ndarray:
+def frame_spread(model: BodyModel, estimate: np.ndarray, states: np.ndarray, log_likelihood: np.ndarray,
+                 part_states: np.ndarray, parts: np.ndarray) -> np.ndarray:
     """A frame's joint spread, eq. (3): the larger of the whole body's and the parts' spread.
 
     Parameters
     ----------
-    centre : (J, 3) mm
-        The estimate's joints.
-    joints, log_likelihood : (S, J, 3) mm and (S,)
-        Every state the filter scored, and its whole-body log-likelihood.
-    part_joints, part_log_likelihood : (S', J, 3) mm and (S', J)
-        The states whose per-part values it kept, and each joint's part's log-likelihood.
+    model:
+        The body model (its ``joint_parts``: the part carrying each joint).
+    estimate : (D,)
+        The frame's estimate X̂.
+    states, log_likelihood : (S, D) and (S,)
+        Every state the filter scored, and its whole-body log-likelihood (``Filter.scored``).
+    part_states, parts : (S', D) and (S', K)
+        The states whose per-part values it kept, and those values (``Filter.scored_parts``).
 
     Returns
     -------
     (J,) mm; NaN only where neither set has a finite log-likelihood.
     """
-    body = joint_spread(joints, log_likelihood, centre, SPREAD_BETA)
-    part = joint_spread(part_joints, part_log_likelihood, centre, PART_BETA)
+    centre = joint_positions(model, np.asarray(estimate, np.float64)[None])[0]
+    body = joint_spread(joint_positions(model, states), log_likelihood, centre, SPREAD_BETA)
+    part = joint_spread(joint_positions(model, part_states), np.asarray(parts)[:, list(model.joint_parts)], centre,
+                        PART_BETA)
     return np.fmax(body, part)

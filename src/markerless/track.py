@@ -202,11 +202,7 @@ class _Recorder:
     def spread(self, step) -> np.ndarray:
         """``(J,)`` mm: the step's joint spread, from the states ``scored(step)`` and
         ``scored_parts(step)`` return."""
-        states, ll = self.scored(step)  # (S, D), (S,)
-        part_states, parts = self.scored_parts(step)  # (S', D), (S', K)
-        centre = joint_positions(self.model, step.estimate[None])[0]
-        return frame_spread(centre, joint_positions(self.model, states), ll, joint_positions(self.model, part_states),
-                            parts[:, list(self.model.joint_parts)])
+        return frame_spread(self.model, step.estimate, *self.scored(step), *self.scored_parts(step))
 
     def append(self, f: int, step, seconds: float, empty_views: int, damaged: np.ndarray,
                track: tuple[float, bool, bool]) -> None:
