@@ -50,8 +50,8 @@ from markerless.likelihood import FrameScore, make_likelihood
 from markerless.observe import iter_observations
 from markerless.outline import render_silhouettes
 
-__all__ = ["FACING_AXES", "NEAR_MM", "FirstPose", "check_init_joints", "facing_direction", "find_first_pose", "first_pose",
-           "search_seed", "write_init"]
+__all__ = ["FACING_AXES", "NEAR_MM", "FirstPose", "check_init_joints", "facing_direction", "find_first_pose",
+           "first_pose", "search_seed", "write_init"]
 
 SEARCH_STREAM = 1
 """The run's seed and this number seed the search's own generator (``default_rng([seed, 1])``)."""

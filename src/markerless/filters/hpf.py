@@ -331,10 +331,11 @@ class HierarchicalParticleFilter(ParticleSetFilter):
     ``coarse_scored (N, D)`` and ``coarse_scored_parts (N, K)``: the coarse set as it was
     scored, before the feedback, and its per-part log-likelihoods; ``fine_particles (M, D)``;
     ``fine_log_likelihood (M,)`` (totals; with several fine rounds, those of the last round,
-    whose row 0 is the previous round's estimate); ``tried_particles (M, D)`` and ``tried_log_likelihood (M,)``:
-    every fine round's particles and the limb search's draws, with their totals; ``chosen (K,)`` the fine candidate that gave each part its degrees of
-    freedom (for "tree": in that part's depth pass; for "greedy": -1 where the part
-    kept its starting value); ``n_evaluations_tree ()`` (the extra evaluations of "tree" or "greedy");
+    whose row 0 is the previous round's estimate); ``tried_particles (M, D)`` and
+    ``tried_log_likelihood (M,)``: every fine round's particles and the limb search's draws,
+    with their totals; ``chosen (K,)`` the fine candidate that gave each part its degrees of
+    freedom (for "tree": in that part's depth pass; for "greedy": -1 where the part kept its
+    starting value); ``n_evaluations_tree ()`` (the extra evaluations of "tree" or "greedy");
     ``limb_search_gain ()`` the log-likelihood the limb search added (0 without one).
 
     ``StepResult.log_likelihood`` is always the estimate's own (scored once).
