@@ -5,7 +5,9 @@ Two uses, both on sequences with ground truth:
     # design, on the TUNING set: track with a collector that keeps each frame's scored states,
     # then score variants of the measure (markerless.confidence: the whole body's weights over
     # every state it scored, the measure before 2026-12-24; per-part weights over the
-    # hierarchical filter's coarse set at several β; the larger of the two), all from the same runs
+    # hierarchical filter's coarse set at several β; the larger of the two; that plus c times
+    # the joints' distance off the silhouettes, its mean or its largest over the views), all
+    # from the same runs
     python benchmarks/spread.py design SEQ [SEQ ...] [--frames 100] [--seeds 0]
 
     # report, on finished runs (e.g. the unseen family's): the spread written in track.npz
@@ -28,13 +30,14 @@ from scipy.stats import spearmanr
 from _common import truth_errors
 
 from markerless.body import joint_positions
-from markerless.confidence import SPREAD_BETA, joint_spread
+from markerless.confidence import PART_BETA, SPREAD_BETA, joint_spread, off_silhouette
 from markerless.filters import HierarchicalParticleFilter
 from markerless.io.joints_csv import read_joints_csv
 from markerless.joints import JOINT_NAMES
 from markerless.track import TrackConfig, track_sequence
 
 BETAS = (1.0, 2.0, 3.0, 5.0, 8.0, 12.0)
+WEIGHTS = (0.5, 1.0, 2.0, 4.0)
 
 
 def _errors(out: Path, seq: Path) -> np.ndarray:
@@ -42,8 +45,8 @@ def _errors(out: Path, seq: Path) -> np.ndarray:
     return truth_errors(seq, *read_joints_csv(out / "joints3d.csv"))
 
 
-def _variants(step, model) -> dict[str, np.ndarray]:
-    """(J,) spreads of one step of the hierarchical filter, by each variant of the measure."""
+def _variants(step, model, rig, masks) -> dict[str, np.ndarray]:
+    """(J,) spreads of one step of the hierarchical filter, by each variant of the measure; masks (V, H, W)."""
     centre = joint_positions(model, step.estimate[None])[0]
     states, ll = HierarchicalParticleFilter.scored(step)
     part_states, parts = HierarchicalParticleFilter.scored_parts(step)
@@ -54,6 +57,11 @@ def _variants(step, model) -> dict[str, np.ndarray]:
     for b in BETAS:
         rows[f"per part, coarse set, β={b:g}"] = part = joint_spread(coarse, per_joint, centre, b)
         rows[f"the larger of the two, β={b:g} (eq. 3)"] = np.fmax(body, part)
+    states3 = rows[f"the larger of the two, β={PART_BETA:g} (eq. 3)"]
+    off = np.nan_to_num(off_silhouette(rig, masks, centre))  # (V, J) mm
+    for c in WEIGHTS:
+        rows[f"eq. 3 + {c:g} × the mean over views off the silhouettes (eq. 4)"] = states3 + c * off.mean(axis=0)
+        rows[f"eq. 3 + {c:g} × the largest over views off the silhouettes"] = states3 + c * off.max(axis=0)
     return rows
 
 
@@ -65,7 +73,7 @@ def design(seqs: list[Path], frames: int, seeds: list[int], out_root: Path) -> i
             rows: dict[str, list] = {}
 
             def keep(f, obs, step, model, rig, rows=rows):
-                for name, value in _variants(step, model).items():
+                for name, value in _variants(step, model, rig, obs.masks).items():
                     rows.setdefault(name, []).append(value)
 
             out = out_root / f"{seq.name}_{seed}"

@@ -7,7 +7,7 @@ import pytest
 
 from markerless.body import load_preset
 from markerless.cameras import default_rig
-from markerless.confidence import frame_spread, joint_spread
+from markerless.confidence import SILHOUETTE_WEIGHT, frame_spread, joint_spread, off_silhouette
 from markerless.config import TrackConfig, hpf_settings
 from markerless.filters import FILTERS, HierarchicalParticleFilter
 from markerless.joints import JOINT_INDEX
@@ -82,3 +82,38 @@ def test_the_spread_grows_where_the_silhouettes_cannot_tell():
     assert spread["belly"][r] > 1.2 * spread["side"][r], spread
     assert spread["belly"][w] > 1.2 * spread["side"][w], spread
     assert 0.75 < spread["belly"][l] / spread["side"][l] < 1.33, spread
+
+
+def test_off_silhouette_is_the_distance_to_the_foreground_at_the_joints_depth():
+    rig = default_rig(2)
+    cam = rig[0]
+    W, H = cam.size
+    masks = np.zeros((2, H, W), bool)
+    masks[0, 100:200, 300:340] = True  # view 1 sees no one
+    f = np.mean(cam.focal)
+
+    def at(u, v, depth):  # the world point seen at pixel (u, v) of view 0, `depth` mm in front of it
+        ray = np.linalg.solve(cam.K, [u, v, 1.0]) * depth
+        return cam.R.T @ (ray - cam.tvec)
+
+    joints = np.array([at(320, 150, 3000.0), at(350, 150, 4000.0), at(320, 90, 2000.0), at(W + 9, 150, 3000.0)])
+    off = off_silhouette(rig, masks, joints)
+    assert off.shape == (2, 4) and np.isnan(off[1]).all()
+    np.testing.assert_allclose(off[0], [0.0, 11 * 4000 / f, 10 * 2000 / f, (W - 1 - 339 + 10) * 3000 / f], rtol=1e-6)
+    behind = off_silhouette(rig, masks, 2 * cam.center - joints[:1])  # mirrored through the camera's centre
+    assert np.isnan(behind).all()
+
+
+def test_the_spread_adds_the_mean_distance_off_the_silhouettes_over_the_views_that_see_the_person():
+    model = load_preset("default")
+    x = model.rest_state()
+    states = np.repeat(x[None], 3, axis=0)  # every state at the estimate: eq. (3) is 0
+    ll, parts = np.zeros(3), np.zeros((3, model.K))
+    J = len(JOINT_INDEX)
+    off = np.full((2, J), np.nan)
+    off[0] = np.arange(J)
+    off[1, :3] = [10.0, 20.0, 30.0]
+    spread = frame_spread(model, x, states, ll, states, parts, off)
+    expected = SILHOUETTE_WEIGHT * np.r_[[5.0, 10.5, 16.0], np.arange(3, J)]
+    np.testing.assert_allclose(spread, expected)
+    np.testing.assert_allclose(frame_spread(model, x, states, ll, states, parts), 0.0)

@@ -30,19 +30,29 @@ in mm, per frame. Two choices of ℓ are combined:
   part's own fit says whether *that* joint is pinned down, where the whole body's lets a
   well-placed leg vouch for a lost arm.
 
-The reported spread is the larger, joint by joint (:func:`frame_spread`):
+The larger of the two, joint by joint, is the states' spread,
 
-    s_j = max(s_j^body, s_j^part).                                             (3)
+    s_j^states = max(s_j^body, s_j^part).                                      (3)
 
-On the tuning set its Spearman correlation with the true joint error is 0.45, against
-0.38 for s^body alone and 0.43 for s^part alone; β, the sets and the maximum were chosen
-there (docs/tuning.md, "The joint spread").
+Both miss a mistake all the scored states agree on. Where it puts the joint off the
+person, the masks show it: :func:`off_silhouette` is the distance d_vj from joint j's
+projection in view v to the nearest foreground pixel, in mm at the joint's depth (0 on
+the silhouette). The reported spread (:func:`frame_spread`) adds its mean over the V views
+that see the person,
+
+    s_j = s_j^states + c · (1/V) Σ_v d_vj,   c = :data:`SILHOUETTE_WEIGHT`.      (4)
+
+On the tuning set the Spearman correlation of s with the true joint error is 0.475,
+against 0.453 for eq. (3), 0.38 for s^body alone and 0.43 for s^part alone; β, the sets,
+the maximum, c and the mean over views were chosen there (docs/tuning.md, "The joint
+spread").
 
 What it measures, and what not: the spread is the width of the likelihood around the
 estimate *among the states the filter happened to score*, in joint space. It grows
 where the silhouettes are ambiguous and where the filter's proposals are wide. It
-does not see a consistent mistake (a limb locked onto the wrong silhouette that all
-states agree on, a left/right swap the particles never reached), a body model whose
+does not see a consistent mistake that stays on the silhouettes (a limb locked onto the
+wrong part of them that all states agree on, a left/right swap the particles never
+reached), a body model whose
 sizes are wrong, or an error the likelihood rewards: it ranks joints and frames by
 how much to trust them, it is not an error bar in mm.
 
@@ -55,17 +65,22 @@ body motion capture by annealed particle filtering", CVPR 2000 (tempered weights
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from markerless.body import BodyModel, joint_positions
+from markerless.cameras import Rig
 
-__all__ = ["PART_BETA", "SPREAD_BETA", "frame_spread", "joint_spread"]
+__all__ = ["PART_BETA", "SILHOUETTE_WEIGHT", "SPREAD_BETA", "frame_spread", "joint_spread", "off_silhouette"]
 
 SPREAD_BETA = 1.0
 """β of eq. (1) with the whole body's log-likelihood."""
 
 PART_BETA = 8.0
 """β of eq. (1) with each joint's part's log-likelihood, chosen on the tuning set (docs/tuning.md)."""
+
+SILHOUETTE_WEIGHT = 2.0
+"""c of eq. (4): mm of spread per mm off the silhouettes, chosen on the tuning set (docs/tuning.md)."""
 
 
 def joint_spread(joints: np.ndarray, log_likelihood: np.ndarray, centre: np.ndarray,
@@ -108,9 +123,52 @@ def joint_spread(joints: np.ndarray, log_likelihood: np.ndarray, centre: np.ndar
         return np.sqrt((w * d2).sum(axis=0) / total)  # eq. (2); 0/0 = NaN where no weight
 
 
+def off_silhouette(rig: Rig, masks: np.ndarray, joints: np.ndarray) -> np.ndarray:
+    """How far each joint projects from the person's silhouette in each view, in mm at its depth.
+
+    Parameters
+    ----------
+    rig:
+        The V cameras.
+    masks : (V, H, W) bool
+        The foreground of each view (:class:`~markerless.observe.Observation`'s ``masks``).
+    joints : (J, 3) world mm
+
+    Returns
+    -------
+    (V, J) mm
+        d_vj of eq. (4): the distance in pixels from the joint's projection to the nearest
+        foreground pixel (0 on the foreground; OpenCV's 5×5 chamfer distance, within 2 % of
+        the Euclidean), times its depth over the focal length. A projection outside the
+        image is moved to its nearest pixel first and the move added (an upper bound). NaN
+        where view v has no foreground or the joint lies behind the camera.
+    """
+    masks, joints = np.asarray(masks, bool), np.asarray(joints, np.float64)
+    uv, depth = rig.project(joints), rig.depth(joints)  # (V, J, 2), (V, J)
+    out = np.full(depth.shape, np.nan)
+    for v, cam in enumerate(rig):  # one distance transform per view
+        rows, cols = np.flatnonzero(masks[v].any(axis=1)), np.flatnonzero(masks[v].any(axis=0))
+        ok = depth[v] > 0
+        if not rows.size or not ok.any():
+            continue
+        W, H = rig.sizes[v]  # the view's own image: the corner [:H, :W] of a rig of mixed sizes
+        pix = np.clip(uv[v, ok], 0, [W - 1, H - 1])  # (J', 2) the image's nearest pixel centres
+        moved = np.linalg.norm(uv[v, ok] - pix, axis=1)
+        ij = np.rint(pix).astype(np.intp)
+        # the window holding the foreground and the joints: its distance transform is the whole image's there
+        r0, r1 = min(rows[0], ij[:, 1].min()), max(rows[-1], ij[:, 1].max()) + 1
+        c0, c1 = min(cols[0], ij[:, 0].min()), max(cols[-1], ij[:, 0].max()) + 1
+        background = (~masks[v, r0:r1, c0:c1]).astype(np.uint8)
+        dist = cv2.distanceTransform(background, cv2.DIST_L2, 5)  # 5×5 chamfer: within 2 % of Euclidean
+        px = dist[ij[:, 1] - r0, ij[:, 0] - c0] + moved
+        out[v, ok] = px * depth[v, ok] / np.mean(cam.focal)
+    return out
+
+
 def frame_spread(model: BodyModel, estimate: np.ndarray, states: np.ndarray, log_likelihood: np.ndarray,
-                 part_states: np.ndarray, parts: np.ndarray) -> np.ndarray:
-    """A frame's joint spread, eq. (3): the larger of the whole body's and the parts' spread.
+                 part_states: np.ndarray, parts: np.ndarray, off: np.ndarray | None = None) -> np.ndarray:
+    """A frame's joint spread, eq. (4): the larger of the whole body's and the parts' spread, plus the
+    joints' distance off the silhouettes.
 
     Parameters
     ----------
@@ -122,6 +180,10 @@ def frame_spread(model: BodyModel, estimate: np.ndarray, states: np.ndarray, log
         Every state the filter scored, and its whole-body log-likelihood (``Filter.scored``).
     part_states, parts : (S', D) and (S', K)
         The states whose per-part values it kept, and those values (``Filter.scored_parts``).
+    off : (V, J) mm, optional
+        The estimate's joints' distance off the silhouettes (:func:`off_silhouette`); NaN
+        entries (views that do not see the person) are left out of the mean. None: eq. (3)
+        alone.
 
     Returns
     -------
@@ -131,4 +193,10 @@ def frame_spread(model: BodyModel, estimate: np.ndarray, states: np.ndarray, log
     body = joint_spread(joint_positions(model, states), log_likelihood, centre, SPREAD_BETA)
     part = joint_spread(joint_positions(model, part_states), np.asarray(parts)[:, list(model.joint_parts)], centre,
                         PART_BETA)
-    return np.fmax(body, part)
+    spread = np.fmax(body, part)  # eq. (3)
+    if off is None:
+        return spread
+    off = np.asarray(off, np.float64)
+    seen = np.isfinite(off)
+    mean_off = np.where(seen, off, 0.0).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)  # (J,), 0 where no view sees it
+    return spread + SILHOUETTE_WEIGHT * mean_off  # eq. (4)

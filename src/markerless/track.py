@@ -33,7 +33,7 @@ import numpy as np
 from markerless.body import BodyModel, joint_positions, load_preset
 from markerless.body.fit import fit_subject
 from markerless.config import TrackConfig, make_filter
-from markerless.confidence import frame_spread
+from markerless.confidence import frame_spread, off_silhouette
 from markerless.dynamics import load_delta
 from markerless.errors import InputError
 from markerless.export import write_model_bvh
@@ -184,32 +184,34 @@ class _Recorder:
     """The per-frame results of a run so far, as lists that become ``track.npz`` arrays.
 
     Each frame's joint spread (:func:`markerless.confidence.frame_spread`) is computed
-    here from the states the filter scored (``scored(step)``, ``scored_parts(step)``), and
-    the clouds are let go.
+    here from the states the filter scored (``scored(step)``, ``scored_parts(step)``) and
+    the frame's masks, and the clouds are let go.
     """
 
     KEYS = ("frames", "states", "log_likelihood", "n_evaluations", "seconds", "empty_views", "damaged_images",
             "joint_spread_mm", "off_silhouettes", "lost", "recovered")
 
-    def __init__(self, model: BodyModel, n_views: int, scored: Callable, scored_parts: Callable) -> None:
-        self.model, self.n_views, self.scored, self.scored_parts = model, n_views, scored, scored_parts
+    def __init__(self, model: BodyModel, rig, scored: Callable, scored_parts: Callable) -> None:
+        self.model, self.rig, self.n_views = model, rig, len(rig)
+        self.scored, self.scored_parts = scored, scored_parts
         self.lists: dict[str, list] = {k: [] for k in self.KEYS}
         self.diags: dict[str, list] = {}
 
     def __len__(self) -> int:
         return len(self.lists["frames"])
 
-    def spread(self, step) -> np.ndarray:
+    def spread(self, step, masks: np.ndarray) -> np.ndarray:
         """``(J,)`` mm: the step's joint spread, from the states ``scored(step)`` and
-        ``scored_parts(step)`` return."""
-        return frame_spread(self.model, step.estimate, *self.scored(step), *self.scored_parts(step))
+        ``scored_parts(step)`` return and the estimate's joints against the masks ``(V, H, W)``."""
+        off = off_silhouette(self.rig, masks, joint_positions(self.model, step.estimate[None])[0])
+        return frame_spread(self.model, step.estimate, *self.scored(step), *self.scored_parts(step), off)
 
-    def append(self, f: int, step, seconds: float, empty_views: int, damaged: np.ndarray,
+    def append(self, f: int, step, masks: np.ndarray, seconds: float, empty_views: int, damaged: np.ndarray,
                track: tuple[float, bool, bool]) -> None:
-        """One frame: its step, filter time, empty views, damaged images (V,) and (joints off the
-        silhouettes, lost, recovered) of :class:`_Recovery`."""
+        """One frame: its step, masks (V, H, W), filter time, empty views, damaged images (V,) and
+        (joints off the silhouettes, lost, recovered) of :class:`_Recovery`."""
         values = (f, step.estimate, step.log_likelihood, step.n_evaluations, seconds, empty_views, damaged,
-                  self.spread(step), *track)
+                  self.spread(step, masks), *track)
         for key, value in zip(self.KEYS, values):
             self.lists[key].append(value)
         for k, v in step.diagnostics.items():
@@ -451,7 +453,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
     model, radius_factor = body_shape(sequence, tuple(views), config, model, state0, delta, plates)
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     flt = make_filter(config, model, delta, n_views=len(views))
-    recorder = _Recorder(model, len(views), flt.scored, flt.scored_parts)
+    recorder = _Recorder(model, rig, flt.scored, flt.scored_parts)
     extra = dict(init_residuals_mm=residuals, init_frame=np.array(pose.frame), init_source=np.array(pose.source),
                  init_confidence=np.array(pose.confidence), init_ambiguous=np.array(pose.ambiguous),
                  init_proportions=np.array(pose.proportions),
@@ -491,7 +493,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
             score = FrameScore(likelihood, obs)
             step, tracked = recovery.after_step(f, flt.step(score), obs, score, flt, rng)
             dt = time.perf_counter() - t0
-            recorder.append(f, step, dt, empty, np.array([(v, f) in sequence.damaged for v in views]), tracked)
+            recorder.append(f, step, obs.masks, dt, empty, np.array([(v, f) in sequence.damaged for v in views]), tracked)
             previous = step.estimate
             jcsv.write(f, joint_positions(model, step.estimate[None])[0])
             acsv.write_row(angles_row(model, f, step.estimate))
