@@ -7,7 +7,7 @@
 Per sequence (a folder of ``$MARKERLESS_CACHE/unseen``, rendered by ``make_unseen.py``,
 or of ``--root``, e.g. the tuning set that ``make_sequences.py`` renders) and seed, on its four headline views C1-C4 with ``TrackConfig``'s defaults:
 
-1. ``find_first_pose`` at frame 0, as ``markerless init`` runs it: its mean joint
+1. ``found_first_pose`` at frame 0, as ``markerless init`` runs it: its mean joint
    error against ``groundtruth.csv`` at frame 0, its silhouette agreement and whether
    it called the heading ambiguous;
 2. the first ``--frames`` frames tracked twice, as ``markerless track`` would: from the
@@ -46,23 +46,22 @@ TAIL = 20
 
 def run_one(job: tuple[str, int, str, int]) -> dict:
     """The first pose and the two tracks of one (sequence, seed), as JSON data."""
-    from markerless.first_pose import find_first_pose, search_seed
     from markerless.io.sequence import open_sequence
-    from markerless.track import TrackConfig, track_sequence
+    from markerless.track import TrackConfig, found_first_pose, track_sequence
 
     folder, seed, out, n_frames = Path(job[0]), job[1], Path(job[2]), job[3]
     done = out / "result.json"
     if done.is_file():
         return json.loads(done.read_text())
     config = TrackConfig(seed=seed, views=HEADLINE, stop=n_frames or None)
-    pose, _, _ = find_first_pose(open_sequence(folder), 0, HEADLINE, config, search_seed(seed))
+    pose, _, _ = found_first_pose(open_sequence(folder), HEADLINE, config)
     init_error = float(truth_errors(folder, [0], pose.joints[None]).mean())
 
     def tail_error(run) -> float:
         return float(truth_errors(folder, run.frames, run.joints3d)[-TAIL:].mean())
 
     record = {"sequence": folder.name, "seed": seed, "init_error_mm": init_error,
-              "agreement": float(pose.confidence), "ambiguous": bool(pose.ambiguous),
+              "agreement": float(pose.confidence), "ambiguous": bool(pose.ambiguous), "body": pose.proportions,
               "given_mm": float("nan"), "found_mm": float("nan")}
     if n_frames:
         record["given_mm"] = tail_error(track_sequence(folder, out / "given", config, overwrite=True))
@@ -98,11 +97,11 @@ def main(argv: list[str] | None = None) -> int:
     with ProcessPoolExecutor(args.jobs) as pool:
         records = list(pool.map(run_one, jobs))
     print(f"runs: {runs}; 4 views {', '.join(HEADLINE)}, TrackConfig defaults, frames 0-{args.frames - 1}\n")
-    print(f"| sequence | seed | first pose, mean joint error mm | agreement | ambiguous | "
+    print(f"| sequence | seed | first pose, mean joint error mm | body | agreement | ambiguous | "
           f"tracked from the true init, last {TAIL} frames mm | from the found pose mm | difference mm |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in records:
-        print(f"| {r['sequence']} | {r['seed']} | {r['init_error_mm']:.1f} | {r['agreement']:.2f} | "
+        print(f"| {r['sequence']} | {r['seed']} | {r['init_error_mm']:.1f} | {r['body']} | {r['agreement']:.2f} | "
               f"{'yes' if r['ambiguous'] else 'no'} | {r['given_mm']:.1f} | {r['found_mm']:.1f} | "
               f"{r['found_mm'] - r['given_mm']:+.1f} |")
     init = np.array([r["init_error_mm"] for r in records])
@@ -110,8 +109,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nfirst pose within 50 mm: {np.mean(init <= 50):.0%} of {len(records)} (target 90 %); "
           f"median {np.median(init):.1f} mm")
     if args.frames:
-            print(f"track from the found pose within 10 mm of the track from the true init: "
-              f"{np.mean(diff <= 10):.0%} (mean difference {diff.mean():+.1f} mm)")
+        found = np.array([r["found_mm"] for r in records])
+        print(f"track from the found pose within 10 mm of the track from the true init: "
+              f"{np.mean(diff <= 10):.0%} (mean difference {diff.mean():+.1f} mm); from the found pose, "
+              f"mean {found.mean():.1f} mm over the last {TAIL} frames")
     return 0
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,8 +14,9 @@ from markerless.body.kinematics import standing_height
 from markerless.cameras import default_rig
 from markerless.cli import app
 from markerless.config import TrackConfig
+from markerless.dynamics import load_delta
 from markerless.errors import InputError
-from markerless.first_pose import check_init_joints, facing_direction, first_pose
+from markerless.first_pose import FirstPose, check_init_joints, facing_direction, first_poses
 from markerless.initialise import (
     InitSettings,
     calibration_poses,
@@ -35,7 +37,7 @@ from markerless.outline import render_silhouettes
 from markerless.scoring import LikelihoodResult
 from markerless.synth.gait import gait_motion
 from markerless.synth.sequence import SynthSettings, synthesize
-from markerless.track import track_sequence
+from markerless.track import likeliest_start, track_sequence
 
 SMALL = dict(coarse=40, fine=40, checkpoint_every=3)
 QUICK = InitSettings(headings=8, seeds=4, layers=3, particles=60, limb_draws=40, limb_rounds=1)
@@ -213,12 +215,13 @@ def test_the_run_starts_at_its_start_frame(seq, tmp_path):
     shutil.copytree(seq, folder)
     write_joints_csv(folder / "init_joints.csv", truth[[0, 10]], [0, 10])
     sequence = open_sequence(folder)
-    pose = first_pose(sequence, TrackConfig(start=10), sequence.camera_names)
+    [pose] = first_poses(sequence, TrackConfig(start=10), sequence.camera_names)
     assert pose.source == "file" and pose.frame == 10
     np.testing.assert_array_equal(pose.joints, truth[10])
     write_joints_csv(folder / "init_joints.csv", truth[[0]], [0])
-    pose = first_pose(open_sequence(folder), TrackConfig(start=10), sequence.camera_names)
-    assert pose.source == "search" and pose.frame == 10 and 0 < pose.confidence <= 1
+    poses = first_poses(open_sequence(folder), TrackConfig(start=10), sequence.camera_names)
+    assert [p.proportions for p in poses] in (["preset", "mocap"], ["mocap", "preset"])  # one per body, the best first
+    assert all(p.source == "search" and p.frame == 10 and 0 < p.confidence <= 1 for p in poses)
 
 
 def test_track_without_init_joints_finds_the_first_pose(seq, tmp_path):
@@ -244,6 +247,26 @@ def test_track_without_init_joints_finds_the_first_pose(seq, tmp_path):
     # the same seed finds the same first pose, and tracks the same
     again = track_sequence(folder, tmp_path / "again", TrackConfig(**SMALL, stop=6))
     np.testing.assert_array_equal(again.joints3d, result.joints3d)
+
+
+def test_the_start_is_the_body_the_shape_fits_frames_find_likelier(seq):
+    """Of two first poses, the one with the person's own proportions wins over the shape fit's frames,
+    whichever comes first; with nothing fitted the first stays."""
+    sequence = open_sequence(seq)
+    _, truth = read_joints_csv(seq / "groundtruth.csv")
+    model = load_preset("default")
+    true_pose = FirstPose(frame=0, joints=truth[0], source="search", proportions="true")
+    pelvis = truth[0, JOINT_INDEX["pelvis"]]
+    squat = FirstPose(frame=0, joints=pelvis + 0.75 * (truth[0] - pelvis), source="search", proportions="small")
+    delta = load_delta(model)
+    config = TrackConfig(**SMALL, shape_frames=3)
+    for poses in ([squat, true_pose], [true_pose, squat]):
+        start = likeliest_start(sequence, sequence.camera_names, config, poses, delta)
+        assert start.pose is true_pose and np.isfinite(start.fit_log_likelihood)
+        assert start.state.shape == (start.model.D,) and start.radius_factor.shape == (start.model.K,)
+    nothing = likeliest_start(sequence, sequence.camera_names, replace(config, shape_frames=0), [squat, true_pose],
+                              delta)
+    assert nothing.pose is squat and np.isnan(nothing.fit_log_likelihood)
 
 
 def test_markerless_init_writes_the_pose_and_an_overlay(seq, tmp_path):

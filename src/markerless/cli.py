@@ -405,9 +405,10 @@ def init_command(
     force: bool = typer.Option(False, "--force", help="Replace an existing output CSV."),
 ) -> None:
     """Find the person's pose at a frame from the images alone; writes init_joints.csv and an overlay to check it."""
-    from markerless.first_pose import find_first_pose, init_overlay, search_seed, write_init
+    from markerless.first_pose import init_overlay, write_init
     from markerless.io.sequence import open_sequence
     from markerless.mocap import load_motion_joints
+    from markerless.track import found_first_pose
 
     with user_errors(), sequence_warnings():
         sequence = open_sequence(seq)
@@ -424,8 +425,8 @@ def init_command(
             raise InputError(f"unknown cameras {unknown}; the sequence has {list(sequence.camera_names)}",
                              path=seq / "calibration.toml", field="--views")
         motions = tuple(load_motion_joints(p, fps=sequence.fps)[0] for p in prior)
-        config = TrackConfig(body=body, seed=seed, facing=facing)
-        pose, model, state = find_first_pose(sequence, frame, tuple(names), config, search_seed(seed), motions)
+        config = TrackConfig(body=body, seed=seed, facing=facing, start=frame)
+        pose, model, state = found_first_pose(sequence, tuple(names), config, motions)
         write_init(target, pose)
         overlay = target.with_name(target.stem + "_overlay.png")
         init_overlay(sequence, tuple(names), model, state, frame, overlay, f"agreement {pose.confidence:.2f}")

@@ -8,9 +8,11 @@ A run starts at frame ``start``. Its pose comes, in this order of preference:
    file for that frame, triangulated (:mod:`markerless.triangulate`); a joint that
    fewer than two views agree on is left to the subject fit's preset;
 3. from the images, by the search of :mod:`markerless.initialise`
-   (:func:`find_first_pose`), which is also what ``markerless init`` runs and
-   writes down (:func:`write_init`: the joints with their frame and a confidence,
-   and an overlay to check them by eye).
+   (:func:`find_first_poses`): one pose for each body it sizes to the person. The
+   run keeps the one whose body its shape fit's frames find likelier
+   (:func:`markerless.track.likeliest_start`), which is also what ``markerless
+   init`` runs and writes down (:func:`write_init`: the joints with their frame and
+   a confidence, and an overlay to check them by eye).
 
 The search draws from its own generator, seeded from the run's seed, so a run
 that finds its first pose tracks with the same draws as one given that pose in a
@@ -50,8 +52,8 @@ from markerless.likelihood import FrameScore, make_likelihood
 from markerless.observe import iter_observations
 from markerless.outline import render_silhouettes
 
-__all__ = ["FACING_AXES", "NEAR_MM", "FirstPose", "check_init_joints", "facing_direction", "find_first_pose",
-           "first_pose", "search_seed", "write_init"]
+__all__ = ["FACING_AXES", "NEAR_MM", "FirstPose", "check_init_joints", "facing_direction", "find_first_poses",
+           "first_poses", "search_seed", "write_init"]
 
 SEARCH_STREAM = 1
 """The run's seed and this number seed the search's own generator (``default_rng([seed, 1])``)."""
@@ -211,17 +213,18 @@ def _search_body(score: FrameScore, model: BodyModel, blob_centre: NDArray[np.fl
     return state, best, rival
 
 
-def find_first_pose(sequence: Sequence, frame: int, views: tuple[str, ...], config: TrackConfig,
-                    rng: np.random.Generator, motions: tuple[NDArray[np.float64], ...] = (),
-                    settings: InitSettings = InitSettings()) -> tuple[FirstPose, BodyModel, NDArray[np.float64]]:
-    """The person's pose at ``frame`` from the images alone (:mod:`markerless.initialise`).
+def find_first_poses(sequence: Sequence, frame: int, views: tuple[str, ...], config: TrackConfig,
+                     rng: np.random.Generator, motions: tuple[NDArray[np.float64], ...] = (),
+                     settings: InitSettings = InitSettings()
+                     ) -> list[tuple[FirstPose, BodyModel, NDArray[np.float64]]]:
+    """The person's pose at ``frame`` from the images alone, one per body (:mod:`markerless.initialise`).
 
     Each body of :func:`~markerless.initialise.sized_bodies` is searched in turn, from the
-    same generator; the best-scoring pose wins. It is ambiguous when, with no ``facing``
-    hint, a pose facing the other way, of either body, scores within
-    :data:`~markerless.initialise.AMBIGUOUS_MARGIN` of it. Returns the pose, the sized model
-    it was found with and its state (D,). ``motions``: extra prior clips, ``(F, 15, 3)``
-    joints each.
+    same generator. Returns, for each, the pose, the sized model it was found with and its
+    state (D,), the best-scoring first (ties in the bodies' order). A pose is ambiguous
+    when, with no ``facing`` hint, a pose facing the other way, of either body, scores
+    within :data:`~markerless.initialise.AMBIGUOUS_MARGIN` of it. ``motions``: extra prior
+    clips, ``(F, 15, 3)`` joints each.
     """
     facing_direction(config.facing, sequence.rig, None)  # a bad hint fails before the search
     rig = sequence.rig.subset(list(views))
@@ -241,27 +244,29 @@ def find_first_pose(sequence: Sequence, frame: int, views: tuple[str, ...], conf
         score = FrameScore(make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device),
                            obs)
         found.append((name, model, *_search_body(score, model, blob.centre, travel, rng, motions, settings)))
-    name, model, state, value, rival = max(found, key=lambda f: f[3])  # the first of the best
-    iyaw = model.dof_index("root_yaw")
-    for _, other, x, other_value, _ in found:  # the other body's pose facing the other way rivals it too
-        if np.cos(x[other.dof_index("root_yaw")] - state[iyaw]) < 0:
-            rival = max(rival, other_value)
-    dice = silhouette_dice(render_silhouettes(model, state, rig), obs.masks)
-    pose = FirstPose(frame=frame, joints=joint_positions(model, state[None])[0], source="search",
-                     confidence=dice, ambiguous=not config.facing and rival > value - AMBIGUOUS_MARGIN,
-                     proportions=name)
-    return pose, model, state
+    poses = []
+    for name, model, state, value, rival in sorted(found, key=lambda f: -f[3]):  # stable: the first of the best
+        iyaw = model.dof_index("root_yaw")
+        for _, other, x, other_value, _ in found:  # another body's pose facing the other way rivals it too
+            if np.cos(x[other.dof_index("root_yaw")] - state[iyaw]) < 0:
+                rival = max(rival, other_value)
+        dice = silhouette_dice(render_silhouettes(model, state, rig), obs.masks)
+        pose = FirstPose(frame=frame, joints=joint_positions(model, state[None])[0], source="search",
+                         confidence=dice, ambiguous=not config.facing and rival > value - AMBIGUOUS_MARGIN,
+                         proportions=name)
+        poses.append((pose, model, state))
+    return poses
 
 
-def first_pose(sequence: Sequence, config: TrackConfig, views: tuple[str, ...]) -> FirstPose:
-    """The pose at frame ``config.start``: the file's row for that frame, else the keypoints', else found
-    from the images (the module docstring's order)."""
+def first_poses(sequence: Sequence, config: TrackConfig, views: tuple[str, ...]) -> list[FirstPose]:
+    """The pose at frame ``config.start``: the file's row for that frame, else the keypoints', else those
+    found from the images, one per body, the best-scoring first (the module docstring's order)."""
     rig = sequence.rig.subset(list(views))
     facing_direction(config.facing, sequence.rig, None)  # a bad hint is an error, file or not
     pose = _from_file(sequence, config.start, rig) or _from_keypoints(sequence, config.start, views)
-    if pose is None:
-        pose = find_first_pose(sequence, config.start, views, config, search_seed(config.seed))[0]
-    return pose
+    if pose is not None:
+        return [pose]
+    return [p for p, _, _ in find_first_poses(sequence, config.start, views, config, search_seed(config.seed))]
 
 
 # ------------------------------------------------------------------ writing

@@ -16,8 +16,9 @@ the foreground of one frame:
    (:func:`load_proportions`; on CMU's skeletons the pelvis sits 100 mm above the hips'
    centres and the neck, where the clavicles branch, only 0.17 of the height above the
    pelvis). Silhouettes do not tell where the joint centres lie inside a body, so both
-   are searched (steps 3 and 4) and the one whose pose scores higher wins. The tracking
-   run's shape fit refines the radii (:mod:`markerless.shape`).
+   are searched (steps 3 and 4). One frame tells them apart poorly: the run chooses
+   between the two poses over its first frames, after fitting each body's radii
+   (:func:`markerless.track.likeliest_start`, :mod:`markerless.shape`).
 3. **Which pose, facing where.** Poses of real motion (:func:`prior_states`: the
    built-in walk of :mod:`markerless.synth.gait`, standing with the arms down, in
    an A- and a T-pose, and any clips the caller gives) are put at the blob, turned to ``headings`` headings and all
@@ -298,9 +299,9 @@ def sized_model(model: BodyModel, top: float, proportions: Proportions | None = 
 def sized_bodies(model: BodyModel, top: float) -> dict[str, BodyModel]:
     """The bodies a first-pose search tries, sized to ``top`` (:func:`sized_model`): ``"preset"``, the
     preset's own proportions, and ``"mocap"``, those of motion-capture skeletons where they ship
-    (:func:`load_proportions`). The likelihood chooses between them (module docstring, step 2);
-    the preset comes first, so that where its body wins a search gives what it gave before the
-    second body (its draws come first from the generator)."""
+    (:func:`load_proportions`). The likelihood over the run's first frames chooses between
+    them (module docstring, step 2); the preset comes first, so that where its body wins a
+    search gives what it gave before the second body (its draws come first from the generator)."""
     bodies = {"preset": sized_model(model, top)}
     proportions = load_proportions(model)
     if proportions is not None:

@@ -3,7 +3,8 @@
 Stages, in order (DESIGN.md §1): open and validate the sequence → the first
 pose, from ``init_joints.csv`` or found from the images (:mod:`markerless.first_pose`)
 → fit the subject to it (and its radii to the first frames' silhouettes,
-:func:`body_shape`) → build the likelihood and the filter → for each frame,
+:func:`body_shape`; a search's bodies, the likelier there, :func:`likeliest_start`)
+→ build the likelihood and the filter → for each frame,
 observe (masks, edge maps) and step the filter → write the results.
 
 Results are written as frames complete: ``joints3d.csv`` and ``angles.csv``
@@ -37,7 +38,7 @@ from markerless.confidence import frame_spread, off_silhouette
 from markerless.dynamics import load_delta
 from markerless.errors import InputError
 from markerless.export import write_model_bvh
-from markerless.first_pose import first_pose, write_init
+from markerless.first_pose import FirstPose, find_first_poses, first_poses, search_seed, write_init
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter
 from markerless.io.run import DERIVED_FILES, clear_run, run_files
 from markerless.io.sequence import Sequence, open_sequence
@@ -98,14 +99,16 @@ SHAPE_STREAM = 2
 
 def body_shape(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, model: BodyModel,
                state0: np.ndarray, delta: np.ndarray,
-               plates: dict[str, np.ndarray] | None = None) -> tuple[BodyModel, np.ndarray]:
+               plates: dict[str, np.ndarray] | None = None) -> tuple[BodyModel, np.ndarray, float]:
     """The subject with the radii of ``config.shape`` (an earlier run) or fitted over ``config.shape_frames``.
 
     The fit tracks the first frames with ``model`` (its own generator, so the run
     itself draws as it would without), then :func:`markerless.shape.fit_radii`
-    finds per-part factors on the radii from those estimates. Returns the model
-    and the factors ``(K,)`` (ones when neither is asked for). ``plates``: the
-    learnt background plates of the run (:func:`markerless.scene.learn_plates`).
+    finds per-part factors on the radii from those estimates. Returns the model,
+    the factors ``(K,)`` (ones when neither is asked for) and the summed
+    log-likelihood of those estimates with the fitted radii (NaN where nothing was
+    fitted). ``plates``: the learnt background plates of the run
+    (:func:`markerless.scene.learn_plates`).
     """
     if config.shape:
         earlier = Path(config.shape) / "track.npz"
@@ -118,9 +121,9 @@ def body_shape(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, 
             raise InputError(f"holds radii for {scale.shape[0]} parts, the body model has {model.K}", path=earlier,
                              field="shape")
         factor = scale / subject_arrays(model, config.body)["subject_radius_scale"]
-        return model.with_sizes(radius_scale=factor), factor
+        return model.with_sizes(radius_scale=factor), factor, float("nan")
     if config.shape_frames == 0:
-        return model, np.ones(model.K)
+        return model, np.ones(model.K), float("nan")
     rig = sequence.rig.subset(list(views))
     flt = make_filter(config, model, delta, n_views=len(views))
     flt.initialise(state0, np.random.default_rng([config.seed, SHAPE_STREAM]))
@@ -137,7 +140,59 @@ def body_shape(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, 
         return sum(float(lik(x[None], obs).total[0]) for obs, x in frames)
 
     factor = fit_radii(model, total)
-    return model.with_sizes(radius_scale=factor), factor
+    fitted = model.with_sizes(radius_scale=factor)
+    return fitted, factor, total(fitted)
+
+
+@dataclass(frozen=True)
+class Start:
+    """What a run starts from: its first pose, the subject fitted to it and the shape fit's result."""
+
+    pose: FirstPose
+    model: BodyModel  # the subject, with the shape fit's radii
+    state: np.ndarray  # (D,) the subject at the first pose
+    residuals: np.ndarray  # (J,) mm, the subject fit's residuals at the pose's joints
+    radius_factor: np.ndarray  # (K,) the shape fit's factors
+    fit_log_likelihood: float  # summed over the shape fit's frames; NaN where nothing was fitted
+
+
+def likeliest_start(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, poses: list[FirstPose],
+                    delta: np.ndarray, plates: dict[str, np.ndarray] | None = None) -> Start:
+    """The subject fitted to each first pose (:func:`initial_subject`, :func:`body_shape`); the likeliest wins.
+
+    A search from the images finds one pose per body it sizes to the person
+    (:func:`markerless.first_pose.find_first_poses`), and one frame's silhouettes tell
+    the bodies' proportions apart poorly: the body that a frame's search prefers is
+    often not the one whose joints lie nearer the person's (docs/tuning.md, "The body
+    chosen over the first frames"). Each is tracked over the shape fit's frames and
+    its radii fitted; the one whose estimates there score the higher summed
+    log-likelihood wins, the first of ``poses`` (the frame's best) on a tie or where
+    nothing was fitted (``shape`` given, ``shape_frames = 0``).
+    """
+    best = None
+    for pose in poses:
+        model, state0, residuals = initial_subject(load_preset(config.body), pose.joints)
+        model, factor, total = body_shape(sequence, views, config, model, state0, delta, plates)
+        if best is None or total > best.fit_log_likelihood:  # NaN never wins
+            best = Start(pose, model, state0, residuals, factor, total)
+        if np.isnan(total):
+            break  # nothing to compare the bodies by
+    return best
+
+
+def found_first_pose(sequence: Sequence, views: tuple[str, ...], config: TrackConfig,
+                     motions: tuple[np.ndarray, ...] = ()) -> tuple[FirstPose, BodyModel, np.ndarray]:
+    """``markerless init``: the pose at frame ``config.start`` found from the images, as a run without
+    ``init_joints.csv`` starts from it (:func:`find_first_poses`, then :func:`likeliest_start`).
+
+    Returns the pose, the sized body it was found with and its state (D,). ``motions``:
+    extra prior clips, ``(F, 15, 3)`` joints each.
+    """
+    found = find_first_poses(sequence, config.start, views, config, search_seed(config.seed), motions)
+    model = initial_subject(load_preset(config.body), found[0][0].joints)[0]
+    delta = load_delta(model, config.delta_file or None) * config.delta_scale
+    chosen = likeliest_start(sequence, views, config, [pose for pose, _, _ in found], delta).pose
+    return next(f for f in found if f[0] is chosen)
 
 
 def keypoint_reader(sequence: Sequence, views: tuple[str, ...], rig) -> Callable[[int, np.ndarray], KeypointFrame]:
@@ -433,7 +488,14 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
     rig = sequence.rig.subset(list(views))
     read_keypoints = keypoint_reader(sequence, tuple(views), rig) if config.keypoints else None
     threads.update(0)
-    pose = first_pose(sequence, config, tuple(views))
+    poses = first_poses(sequence, config, tuple(views))
+    model, state0, _ = initial_subject(load_preset(config.body), poses[0].joints)
+    delta = load_delta(model, config.delta_file or None) * config.delta_scale
+    resuming = _prepare_output(out, resume, overwrite)
+    plates = read_plates(out) if resuming else learn_plates(sequence, list(views), config, model, state0, delta, out)
+    start = likeliest_start(sequence, tuple(views), config, poses, delta, plates)
+    pose, model, state0, residuals, radius_factor = start.pose, start.model, start.state, start.residuals, \
+        start.radius_factor
     if pose.source != "file" and say is not None:
         where = "no init_joints.csv" if sequence.init_joints_path is None else \
             f"init_joints.csv has no row for frame {config.start}"
@@ -444,13 +506,9 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
         else:
             doubt = ("; the heading is ambiguous: check OUT/first_pose.csv, and say which way the person faces with "
                      "--facing if it is wrong" if pose.ambiguous else "")
+            chosen = f", the likelier of {len(poses)} bodies over the first frames" if len(poses) > 1 else ""
             say(f"{where}: found the first pose from the images (markerless init), silhouette agreement "
-                f"{pose.confidence:.2f} ({pose.proportions} proportions){doubt}")
-    model, state0, residuals = initial_subject(load_preset(config.body), pose.joints)
-    delta = load_delta(model, config.delta_file or None) * config.delta_scale
-    resuming = _prepare_output(out, resume, overwrite)
-    plates = read_plates(out) if resuming else learn_plates(sequence, list(views), config, model, state0, delta, out)
-    model, radius_factor = body_shape(sequence, tuple(views), config, model, state0, delta, plates)
+                f"{pose.confidence:.2f} ({pose.proportions} proportions{chosen}){doubt}")
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     flt = make_filter(config, model, delta, n_views=len(views))
     recorder = _Recorder(model, rig, flt.scored, flt.scored_parts)
