@@ -37,7 +37,7 @@ from markerless.outline import render_silhouettes
 from markerless.scoring import LikelihoodResult
 from markerless.synth.gait import gait_motion
 from markerless.synth.sequence import SynthSettings, synthesize
-from markerless.track import likeliest_start, track_sequence
+from markerless.track import likeliest_start, settled_start, track_sequence
 
 SMALL = dict(coarse=40, fine=40, checkpoint_every=3)
 QUICK = InitSettings(headings=8, seeds=4, layers=3, particles=60, limb_draws=40, limb_rounds=1)
@@ -267,6 +267,30 @@ def test_the_start_is_the_body_the_shape_fits_frames_find_likelier(seq):
     nothing = likeliest_start(sequence, sequence.camera_names, replace(config, shape_frames=0), [squat, true_pose],
                               delta)
     assert nothing.pose is squat and np.isnan(nothing.fit_log_likelihood)
+
+
+def test_a_found_first_pose_settles_over_the_first_frames(seq):
+    """A searched pose with the right arm raised off the body, tracked forward and back over the shape
+    fit's frames, has the wrist back near the truth at its own frame; a pose from a file is kept as it is."""
+    sequence = open_sequence(seq)
+    _, truth = read_joints_csv(seq / "groundtruth.csv")
+    model = load_preset("default")
+    config = TrackConfig(shape_frames=6)  # the filter at its defaults: a small one wanders
+    delta = load_delta(model)
+    true_start = likeliest_start(sequence, sequence.camera_names, config,
+                                 [FirstPose(frame=0, joints=truth[0], source="search")], delta)
+    x = true_start.state.copy()
+    x[true_start.model.dof_index("r_shoulder_abd")] += 0.6  # the right arm raised off the body
+    found = replace(true_start, state=x, pose=replace(true_start.pose, joints=joint_positions(true_start.model,
+                                                                                             x[None])[0]))
+    settled = settled_start(sequence, sequence.camera_names, config, found, delta)
+    wrist = JOINT_INDEX["r_wrist"]
+    error = {name: np.linalg.norm(start.pose.joints[wrist] - truth[0, wrist]) for name, start in
+             (("found", found), ("settled", settled))}
+    assert error["found"] > 300 and error["settled"] < 0.4 * error["found"], error
+    np.testing.assert_allclose(settled.pose.joints, joint_positions(settled.model, settled.state[None])[0])
+    given = replace(found, pose=replace(found.pose, source="file"))
+    assert settled_start(sequence, sequence.camera_names, config, given, delta) is given
 
 
 def test_markerless_init_writes_the_pose_and_an_overlay(seq, tmp_path):

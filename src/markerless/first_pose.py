@@ -10,7 +10,8 @@ A run starts at frame ``start``. Its pose comes, in this order of preference:
 3. from the images, by the search of :mod:`markerless.initialise`
    (:func:`find_first_poses`): one pose for each body it sizes to the person. The
    run keeps the one whose body its shape fit's frames find likelier
-   (:func:`markerless.track.likeliest_start`), which is also what ``markerless
+   (:func:`markerless.track.likeliest_start`) and settles it over those frames
+   (:func:`markerless.track.settled_start`), which is also what ``markerless
    init`` runs and writes down (:func:`write_init`: the joints with their frame and
    a confidence, and an overlay to check them by eye).
 

@@ -3,9 +3,10 @@
 Stages, in order (DESIGN.md §1): open and validate the sequence → the first
 pose, from ``init_joints.csv`` or found from the images (:mod:`markerless.first_pose`)
 → fit the subject to it (and its radii to the first frames' silhouettes,
-:func:`body_shape`; a search's bodies, the likelier there, :func:`likeliest_start`)
-→ build the likelihood and the filter → for each frame,
-observe (masks, edge maps) and step the filter → write the results.
+:func:`body_shape`; a search's bodies, the likelier there, :func:`likeliest_start`;
+a found pose settled over them, :func:`settled_start`) → build the likelihood and the
+filter → for each frame, observe (masks, edge maps) and step the filter → write the
+results.
 
 Results are written as frames complete: ``joints3d.csv`` and ``angles.csv``
 gain one flushed row per frame, so an interrupted run keeps what it computed.
@@ -45,7 +46,8 @@ from markerless.io.sequence import Sequence, open_sequence
 from markerless.joints import JOINT_NAMES
 from markerless.likelihood import FrameScore, make_likelihood
 from markerless.observe import KeypointFrame, frame_keypoints, iter_observations, prefetch, projected_keypoints
-from markerless.initialise import prior_states
+from markerless.outline import render_silhouettes
+from markerless.initialise import prior_states, silhouette_dice
 from markerless.recovery import LostDetector, joints_off_silhouettes, recover
 from markerless.shape import fit_radii
 from markerless.threads import ThreadGovernor
@@ -180,19 +182,58 @@ def likeliest_start(sequence: Sequence, views: tuple[str, ...], config: TrackCon
     return best
 
 
+SETTLE_STREAM = 4
+"""The run's seed and this number seed the settling of a found first pose (:func:`settled_start`)."""
+
+
+def settled_start(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, start: Start,
+                  delta: np.ndarray, plates: dict[str, np.ndarray] | None = None) -> Start:
+    """A first pose found from the images, tracked over the shape fit's frames and back to its own frame.
+
+    The search sees one frame; the filter, given a few, moves a misplaced limb to where
+    the person's motion puts it. So the found pose is tracked forward over the
+    ``shape_frames`` frames from ``config.start`` with the fitted subject (its own
+    generator), then backward to ``config.start``. Where the estimate there scores higher
+    than the found pose on that frame, it is the run's first pose (its silhouette
+    agreement recomputed); docs/tuning.md, "The first pose settled over the first frames".
+    Poses from a file or from keypoints, and runs with fewer than 2 such frames, are
+    returned as they are.
+    """
+    n = min(config.shape_frames, sequence.n_frames - config.start)
+    if start.pose.source != "search" or n < 2:
+        return start
+    model, rig = start.model, sequence.rig.subset(list(views))
+    likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
+    flt = make_filter(config, model, delta, n_views=len(views))
+    flt.initialise(start.state, np.random.default_rng([config.seed, SETTLE_STREAM]))
+    frames = [obs for _, obs in iter_observations(sequence, config.observe_params, views, config.start,
+                                                  config.start + n, plates)]
+    x = start.state
+    for obs in frames + frames[-2::-1]:  # forward to the last frame, then back to the first
+        x = flt.step(FrameScore(likelihood, near_model(obs, model, x, rig, config))).estimate
+    before, after = likelihood(np.stack([start.state, x]), frames[0]).total  # both against the whole foreground
+    if not after > before:
+        return start  # the search's pose explains its frame better: the filter's own error would only add
+    dice = silhouette_dice(render_silhouettes(model, x, rig), frames[0].masks)
+    pose = replace(start.pose, joints=joint_positions(model, x[None])[0], confidence=dice)
+    return replace(start, pose=pose, state=x)
+
+
 def found_first_pose(sequence: Sequence, views: tuple[str, ...], config: TrackConfig,
                      motions: tuple[np.ndarray, ...] = ()) -> tuple[FirstPose, BodyModel, np.ndarray]:
     """``markerless init``: the pose at frame ``config.start`` found from the images, as a run without
-    ``init_joints.csv`` starts from it (:func:`find_first_poses`, then :func:`likeliest_start`).
+    ``init_joints.csv`` starts from it (:func:`find_first_poses`, :func:`likeliest_start`,
+    :func:`settled_start`).
 
-    Returns the pose, the sized body it was found with and its state (D,). ``motions``:
-    extra prior clips, ``(F, 15, 3)`` joints each.
+    Returns the pose, the subject fitted to it and its state (D,). ``motions``: extra
+    prior clips, ``(F, 15, 3)`` joints each.
     """
     found = find_first_poses(sequence, config.start, views, config, search_seed(config.seed), motions)
     model = initial_subject(load_preset(config.body), found[0][0].joints)[0]
     delta = load_delta(model, config.delta_file or None) * config.delta_scale
-    chosen = likeliest_start(sequence, views, config, [pose for pose, _, _ in found], delta).pose
-    return next(f for f in found if f[0] is chosen)
+    start = likeliest_start(sequence, views, config, [pose for pose, _, _ in found], delta)
+    start = settled_start(sequence, views, config, start, delta)
+    return start.pose, start.model, start.state
 
 
 def keypoint_reader(sequence: Sequence, views: tuple[str, ...], rig) -> Callable[[int, np.ndarray], KeypointFrame]:
@@ -494,6 +535,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
     resuming = _prepare_output(out, resume, overwrite)
     plates = read_plates(out) if resuming else learn_plates(sequence, list(views), config, model, state0, delta, out)
     start = likeliest_start(sequence, tuple(views), config, poses, delta, plates)
+    start = settled_start(sequence, tuple(views), config, start, delta, plates)
     pose, model, state0, residuals, radius_factor = start.pose, start.model, start.state, start.residuals, \
         start.radius_factor
     if pose.source != "file" and say is not None:
