@@ -281,8 +281,8 @@ def test_a_found_first_pose_settles_over_the_first_frames(seq):
                                  [FirstPose(frame=0, joints=truth[0], source="search")], delta)
     x = true_start.state.copy()
     x[true_start.model.dof_index("r_shoulder_abd")] += 0.6  # the right arm raised off the body
-    found = replace(true_start, state=x, pose=replace(true_start.pose, joints=joint_positions(true_start.model,
-                                                                                             x[None])[0]))
+    joints = joint_positions(true_start.model, x[None])[0]
+    found = replace(true_start, state=x, pose=replace(true_start.pose, joints=joints))
     settled = settled_start(sequence, sequence.camera_names, config, found, delta)
     wrist = JOINT_INDEX["r_wrist"]
     error = {name: np.linalg.norm(start.pose.joints[wrist] - truth[0, wrist]) for name, start in
