@@ -30,7 +30,7 @@ from scipy.stats import spearmanr
 from _common import truth_errors
 
 from markerless.body import joint_positions
-from markerless.confidence import PART_BETA, SPREAD_BETA, joint_spread, off_silhouette
+from markerless.confidence import PART_BETA, SPREAD_BETA, joint_spread, mean_off_silhouette, off_silhouette
 from markerless.filters import HierarchicalParticleFilter
 from markerless.io.joints_csv import read_joints_csv
 from markerless.joints import JOINT_NAMES
@@ -58,10 +58,11 @@ def _variants(step, model, rig, masks) -> dict[str, np.ndarray]:
         rows[f"per part, coarse set, β={b:g}"] = part = joint_spread(coarse, per_joint, centre, b)
         rows[f"the larger of the two, β={b:g} (eq. 3)"] = np.fmax(body, part)
     states3 = rows[f"the larger of the two, β={PART_BETA:g} (eq. 3)"]
-    off = np.nan_to_num(off_silhouette(rig, masks, centre))  # (V, J) mm
+    off = off_silhouette(rig, masks, centre)  # (V, J) mm, NaN where a view sees no one
+    mean, largest = mean_off_silhouette(off), np.nan_to_num(off).max(axis=0)
     for c in WEIGHTS:
-        rows[f"eq. 3 + {c:g} × the mean over views off the silhouettes (eq. 4)"] = states3 + c * off.mean(axis=0)
-        rows[f"eq. 3 + {c:g} × the largest over views off the silhouettes"] = states3 + c * off.max(axis=0)
+        rows[f"eq. 3 + {c:g} × the mean over views off the silhouettes (eq. 4)"] = states3 + c * mean
+        rows[f"eq. 3 + {c:g} × the largest over views off the silhouettes"] = states3 + c * largest
     return rows
 
 

@@ -71,7 +71,8 @@ import numpy as np
 from markerless.body import BodyModel, joint_positions
 from markerless.cameras import Rig
 
-__all__ = ["PART_BETA", "SILHOUETTE_WEIGHT", "SPREAD_BETA", "frame_spread", "joint_spread", "off_silhouette"]
+__all__ = ["PART_BETA", "SILHOUETTE_WEIGHT", "SPREAD_BETA", "frame_spread", "joint_spread", "mean_off_silhouette",
+           "off_silhouette"]
 
 SPREAD_BETA = 1.0
 """β of eq. (1) with the whole body's log-likelihood."""
@@ -194,9 +195,12 @@ def frame_spread(model: BodyModel, estimate: np.ndarray, states: np.ndarray, log
     part = joint_spread(joint_positions(model, part_states), np.asarray(parts)[:, list(model.joint_parts)], centre,
                         PART_BETA)
     spread = np.fmax(body, part)  # eq. (3)
-    if off is None:
-        return spread
+    return spread if off is None else spread + SILHOUETTE_WEIGHT * mean_off_silhouette(off)  # eq. (4)
+
+
+def mean_off_silhouette(off: np.ndarray) -> np.ndarray:
+    """(1/V) Σ_v d_vj of eq. (4): ``off (V, J)`` mm (:func:`off_silhouette`) averaged over the views
+    with a finite value -> ``(J,)`` mm, 0 for a joint that no view sees."""
     off = np.asarray(off, np.float64)
     seen = np.isfinite(off)
-    mean_off = np.where(seen, off, 0.0).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)  # (J,), 0 where no view sees it
-    return spread + SILHOUETTE_WEIGHT * mean_off  # eq. (4)
+    return np.where(seen, off, 0.0).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)

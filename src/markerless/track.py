@@ -95,6 +95,11 @@ def subject_arrays(model: BodyModel, body: str) -> dict[str, np.ndarray]:
     )
 
 
+def run_delta(model: BodyModel, config: TrackConfig) -> np.ndarray:
+    """δ ``(D,)`` of a run: ``config.delta_file``'s (else the one shipped for ``model``), times ``delta_scale``."""
+    return load_delta(model, config.delta_file or None) * config.delta_scale
+
+
 SHAPE_STREAM = 2
 """The run's seed and this number seed the shape fit's own track of the first frames."""
 
@@ -230,7 +235,7 @@ def found_first_pose(sequence: Sequence, views: tuple[str, ...], config: TrackCo
     """
     found = find_first_poses(sequence, config.start, views, config, search_seed(config.seed), motions)
     model = initial_subject(load_preset(config.body), found[0][0].joints)[0]
-    delta = load_delta(model, config.delta_file or None) * config.delta_scale
+    delta = run_delta(model, config)
     start = likeliest_start(sequence, views, config, [pose for pose, _, _ in found], delta)
     start = settled_start(sequence, views, config, start, delta)
     return start.pose, start.model, start.state
@@ -531,7 +536,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
     threads.update(0)
     poses = first_poses(sequence, config, tuple(views))
     model, state0, _ = initial_subject(load_preset(config.body), poses[0].joints)
-    delta = load_delta(model, config.delta_file or None) * config.delta_scale
+    delta = run_delta(model, config)
     resuming = _prepare_output(out, resume, overwrite)
     plates = read_plates(out) if resuming else learn_plates(sequence, list(views), config, model, state0, delta, out)
     start = likeliest_start(sequence, tuple(views), config, poses, delta, plates)
@@ -593,7 +598,8 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
             score = FrameScore(likelihood, obs)
             step, tracked = recovery.after_step(f, flt.step(score), obs, score, flt, rng)
             dt = time.perf_counter() - t0
-            recorder.append(f, step, obs.masks, dt, empty, np.array([(v, f) in sequence.damaged for v in views]), tracked)
+            damaged = np.array([(v, f) in sequence.damaged for v in views])
+            recorder.append(f, step, obs.masks, dt, empty, damaged, tracked)
             previous = step.estimate
             jcsv.write(f, joint_positions(model, step.estimate[None])[0])
             acsv.write_row(angles_row(model, f, step.estimate))
