@@ -158,7 +158,7 @@ class LikelihoodKernel:
                              cuda.device_array((n_threads, K, 3)), cuda.device_array((n_threads, K, 10)),
                              cuda.device_array((n_threads, 2, 3)), cuda.device_array((n_threads, 5, S)),
                              cuda.device_array((n_threads, max(Q, 1))), cuda.device_array((n_threads, max(Q, 1))),
-                             cuda.device_array((n_threads, max(Q, 1)), dtype=np.int64))
+                             cuda.device_array((n_threads, max(Q, 1))))
         return self._scratch
 
     def __call__(self, states: np.ndarray, sigma_g: float, sigma_r: float, sigma_m: float,

@@ -36,6 +36,10 @@ _BATCH = dict(cache=True, fastmath=FASTMATH, nogil=True)
 BIG = 1e30
 """Stands for "infinitely far" inside the kernels."""
 
+BLOCK = 32
+"""Particles whose part poses :func:`likelihood_parts` computes before it goes through the views.
+Each particle's terms are still summed over the views in order, so the result does not depend on it."""
+
 
 def shape_arrays(model: BodyModel) -> tuple[np.ndarray, ...]:
     """The body model's cones as kernel arguments: (shape_starts, shape_segments, shape_radii, depth_ratios)."""
@@ -103,8 +107,8 @@ def _bilinear(padded, view, u, v):
     H, W = padded.shape[1] - 2, padded.shape[2] - 2
     u = min(max(u + 1.0, 0.0), W + 1.0)
     v = min(max(v + 1.0, 0.0), H + 1.0)
-    u0 = min(int(math.floor(u)), W)
-    v0 = min(int(math.floor(v)), H)
+    u0 = min(int(u), W)  # u, v >= 0 here, so int() is floor()
+    v0 = min(int(v), H)
     fu, fv = u - u0, v - v0
     return ((padded[view, v0, u0] * (1 - fu) + padded[view, v0, u0 + 1] * fu) * (1 - fv)
             + (padded[view, v0 + 1, u0] * (1 - fu) + padded[view, v0 + 1, u0 + 1] * fu) * fv)
@@ -138,25 +142,30 @@ def _charge_uncovered(geo, K, pu, pv, n_q, charge, near_d2, near_w2, near_k, out
     (d²/w² < d²'/w²' as d² · w²' < d²' · w²), so the loop has no sqrt or
     division. The nearest part is the first of least ratio, as numpy's argmin
     picks it; a pixel is covered when that ratio is below 1. Parts behind the
-    camera are never the nearest.
+    camera are never the nearest. Each pixel's three values are read before the
+    comparison and written back whole, and ``near_k`` holds the part's index as a
+    float: written one by one under the comparison, they had become masked stores,
+    which are slow on AMD's cores.
     """
     for q in range(n_q):
         near_d2[q] = BIG
         near_w2[q] = 1.0
-        near_k[q] = 0
+        near_k[q] = 0.0
     for k in range(K):
         if geo[k, 6] <= 0:
             continue
         a0, a1, b0, b1, inv_len2, w0, w1 = geo[k, 0], geo[k, 1], geo[k, 7], geo[k, 8], geo[k, 9], geo[k, 4], geo[k, 5]
+        part = float(k)
         for q in range(n_q):
             d2, w2 = _axis_distance2(a0, a1, b0, b1, inv_len2, w0, w1, pu[q], pv[q])
-            nearer = d2 * near_w2[q] < near_d2[q] * w2
-            near_d2[q] = d2 if nearer else near_d2[q]
-            near_w2[q] = w2 if nearer else near_w2[q]
-            near_k[q] = k if nearer else near_k[q]
+            d2_near, w2_near, k_near = near_d2[q], near_w2[q], near_k[q]
+            nearer = d2 * w2_near < d2_near * w2
+            near_d2[q] = d2 if nearer else d2_near
+            near_w2[q] = w2 if nearer else w2_near
+            near_k[q] = part if nearer else k_near
     for q in range(n_q):
         if near_d2[q] >= near_w2[q]:
-            out_n[near_k[q]] += charge
+            out_n[int(near_k[q])] += charge
 
 
 @nb.njit(**_SERIAL)
@@ -272,20 +281,24 @@ def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, sta
     V = Rv.shape[0]
     S = sample_s.shape[0]
     out = np.zeros((N, K))
-    for n in range(N):
-        Rg = np.empty((K, 3, 3))
-        tg = np.empty((K, 3))
-        geo = np.zeros((K, 10))  # per part, in one view: a(2), b(2), w0, w1, depth, b - a (2), 1/|b - a|²
-        ends = np.empty((2, 3))  # a part's axis ends, camera
-        c0 = np.empty((K, 3))  # where each part's cone begins, world
-        points = np.empty((5, S))  # one part's sample points (x, y, z) and their pixels (u, v)
-        near_d2 = np.empty(pixels_u.shape[1])  # scratch of _charge_uncovered, per coverage pixel
-        near_w2 = np.empty(pixels_u.shape[1])
-        near_k = np.empty(pixels_u.shape[1], dtype=np.int64)
-        _fk_one(states[n], parents, offsets, dof_kind, dof_axis, dof_part, Rg, tg)
-        _cone_starts(Rg, tg, starts, K, c0)
-        for v in range(V):
-            _view_terms(v, Rg, c0, segments, radii, depth_ratios, Rv, tv, Kv, dist, sample_s, sample_q, Pe,
-                        edges, regions, sigma_g, sigma_r, pixels_u, pixels_v, n_pixels, sigma_m, with_coverage,
-                        geo, ends, points, near_d2, near_w2, near_k, out[n])
+    # scratch, allocated once: a block of particles' part poses, then one particle in one view at a time
+    Rg = np.empty((BLOCK, K, 3, 3))
+    c0 = np.empty((BLOCK, K, 3))  # where each part's cone begins, world
+    tg = np.empty((K, 3))
+    geo = np.zeros((K, 10))  # per part, in one view: a(2), b(2), w0, w1, depth, b - a (2), 1/|b - a|²
+    ends = np.empty((2, 3))  # a part's axis ends, camera
+    points = np.empty((5, S))  # one part's sample points (x, y, z) and their pixels (u, v)
+    near_d2 = np.empty(pixels_u.shape[1])  # scratch of _charge_uncovered, per coverage pixel
+    near_w2 = np.empty(pixels_u.shape[1])
+    near_k = np.empty(pixels_u.shape[1])
+    for first in range(0, N, BLOCK):
+        n_block = min(BLOCK, N - first)
+        for b in range(n_block):
+            _fk_one(states[first + b], parents, offsets, dof_kind, dof_axis, dof_part, Rg[b], tg)
+            _cone_starts(Rg[b], tg, starts, K, c0[b])
+        for v in range(V):  # the block view by view, so that one view's maps stay in the cache
+            for b in range(n_block):
+                _view_terms(v, Rg[b], c0[b], segments, radii, depth_ratios, Rv, tv, Kv, dist, sample_s, sample_q, Pe,
+                            edges, regions, sigma_g, sigma_r, pixels_u, pixels_v, n_pixels, sigma_m, with_coverage,
+                            geo, ends, points, near_d2, near_w2, near_k, out[first + b])
     return out
