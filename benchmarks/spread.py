@@ -6,8 +6,9 @@ Two uses, both on sequences with ground truth:
     # then score variants of the measure (markerless.confidence: the whole body's weights over
     # every state it scored, the measure before 2026-12-24; per-part weights over the
     # hierarchical filter's coarse set at several β; the larger of the two; that plus c times
-    # the joints' distance off the silhouettes, its mean or its largest over the views), all
-    # from the same runs
+    # the joints' distance off the silhouettes, its mean or its largest over the views; eq. 4
+    # blended with its mean over the frames around, eq. 5, at several λ and K), all from the
+    # same runs
     python benchmarks/spread.py design SEQ [SEQ ...] [--frames 100] [--seeds 0]
 
     # report, on finished runs (e.g. the unseen family's): the spread written in track.npz
@@ -30,7 +31,8 @@ from scipy.stats import spearmanr
 from _common import truth_errors
 
 from markerless.body import joint_positions
-from markerless.confidence import PART_BETA, SPREAD_BETA, joint_spread, mean_off_silhouette, off_silhouette
+from markerless.confidence import (PART_BETA, SILHOUETTE_WEIGHT, SPREAD_BETA, joint_spread, mean_off_silhouette,
+                                   off_silhouette, smooth_spread)
 from markerless.filters import HierarchicalParticleFilter
 from markerless.io.joints_csv import read_joints_csv
 from markerless.joints import JOINT_NAMES
@@ -38,6 +40,9 @@ from markerless.track import TrackConfig, track_sequence
 
 BETAS = (1.0, 2.0, 3.0, 5.0, 8.0, 12.0)
 WEIGHTS = (0.5, 1.0, 2.0, 4.0)
+BLENDS = ((0.5, 5), (0.5, 10), (0.5, 15), (0.3, 10), (0.7, 10), (1.0, 10))
+"""(λ, K) of eq. (5), over a run's eq. (4) spreads."""
+EQ4 = f"eq. 3 + {SILHOUETTE_WEIGHT:g} × the mean over views off the silhouettes (eq. 4)"
 
 
 def _errors(out: Path, seq: Path) -> np.ndarray:
@@ -81,6 +86,9 @@ def design(seqs: list[Path], frames: int, seeds: list[int], out_root: Path) -> i
             track_sequence(seq, out, TrackConfig(seed=seed, stop=frames, views=("C1", "C2", "C3", "C4")),
                            collectors=[keep], overwrite=True)
             errors.append(_errors(out, seq))
+            for weight, frames_around in BLENDS:  # eq. 5 needs the whole run
+                rows[f"eq. 4 blended with its mean over ±{frames_around} frames, λ={weight:g} (eq. 5)"] = \
+                    smooth_spread(np.array(rows[EQ4]), weight, frames_around)
             for name, values in rows.items():
                 variants.setdefault(name, []).append(np.array(values))
             print(f"tracked {seq.name} seed {seed}: {len(errors[-1])} frames, 3D error {errors[-1].mean():.1f} mm",

@@ -7,7 +7,7 @@ import pytest
 
 from markerless.body import load_preset
 from markerless.cameras import default_rig
-from markerless.confidence import SILHOUETTE_WEIGHT, frame_spread, joint_spread, off_silhouette
+from markerless.confidence import SILHOUETTE_WEIGHT, frame_spread, joint_spread, off_silhouette, smooth_spread
 from markerless.config import TrackConfig, hpf_settings
 from markerless.filters import FILTERS, HierarchicalParticleFilter
 from markerless.joints import JOINT_INDEX
@@ -117,3 +117,13 @@ def test_the_spread_adds_the_mean_distance_off_the_silhouettes_over_the_views_th
     expected = SILHOUETTE_WEIGHT * np.r_[[5.0, 10.5, 16.0], np.arange(3, J)]
     np.testing.assert_allclose(spread, expected)
     np.testing.assert_allclose(frame_spread(model, x, states, ll, states, parts), 0.0)
+
+
+def test_the_reported_spread_blends_each_frame_with_the_mean_of_the_frames_around_it():
+    spread = np.array([[2.0, 0.0], [4.0, np.nan], [6.0, 3.0], [20.0, 5.0]])  # (F = 4, J = 2) mm
+    smooth = smooth_spread(spread, weight=0.5, frames=1)  # eq. (5) with K = 1
+    means = np.array([[3.0, 0.0], [4.0, np.nan], [10.0, 4.0], [13.0, 4.0]])  # the window cut at the ends, NaN left out
+    np.testing.assert_allclose(smooth, 0.5 * spread + 0.5 * means)
+    assert np.isnan(smooth[1, 1])  # a frame without a spread has none after
+    np.testing.assert_array_equal(smooth_spread(spread, weight=0.0), spread)
+    assert smooth_spread(np.zeros((0, 15))).shape == (0, 15)

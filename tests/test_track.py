@@ -17,10 +17,12 @@ from typer.testing import CliRunner
 from markerless.body import load_preset
 from markerless.cameras import default_rig
 from markerless.cli import app
+from markerless.confidence import smooth_spread
 from markerless.errors import InputError
 from markerless.evaluate import evaluate_run
-from markerless.io.joints_csv import read_joints_csv
+from markerless.io.joints_csv import read_csv_table, read_joints_csv
 from markerless.io.run import subject_from_arrays
+from markerless.joints import JOINT_NAMES
 from markerless.likelihood import gpu_available
 from markerless.mocap import motion_joints
 from markerless.synth.gait import gait_motion
@@ -62,6 +64,10 @@ def test_track_writes_contract_outputs_and_tracks(seq, tmp_path):
     assert track["states"].shape == (FRAMES, 25) and track["joints3d"].shape == (FRAMES, 15, 3)
     assert track["log_likelihood"].shape == (FRAMES,) and len(track["dof_names"]) == 25
     assert "diag_coarse_estimate" in track
+    np.testing.assert_array_equal(track["joint_spread_mm"], smooth_spread(track["joint_spread_frame_mm"]))  # eq. (5)
+    spread_frames, spread = read_csv_table(out / "joint_spread.csv", JOINT_NAMES)
+    assert spread_frames.tolist() == list(range(FRAMES))
+    np.testing.assert_allclose(spread, track["joint_spread_mm"], atol=5e-4)  # the file holds the run's eq. (5)
     metrics = evaluate_run(out, seq)
     assert metrics.frames == FRAMES and metrics.mpjpe_mm < 100.0, metrics.mpjpe_mm
     assert (out / "metrics.json").is_file()

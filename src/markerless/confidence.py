@@ -42,10 +42,19 @@ that see the person,
 
     s_j = s_j^states + c · (1/V) Σ_v d_vj,   c = :data:`SILHOUETTE_WEIGHT`.      (4)
 
-On the tuning set the Spearman correlation of s with the true joint error is 0.475,
-against 0.453 for eq. (3), 0.38 for s^body alone and 0.43 for s^part alone; β, the sets,
-the maximum, c and the mean over views were chosen there (docs/tuning.md, "The joint
-spread").
+A frame's spread comes from a few hundred scored states and is noisy, while a joint's
+true error changes slowly. So the spread a run reports (:func:`smooth_spread`) blends each
+frame's eq. (4) with that joint's mean over the frames around it,
+
+    s'_fj = (1 − λ) s_fj + λ · mean_{|f' − f| ≤ K} s_f'j,   λ = :data:`TEMPORAL_WEIGHT`, K = :data:`TEMPORAL_FRAMES`,   (5)
+
+the window cut short at the run's ends. It needs the frames after f, so a run writes it
+at its end.
+
+On the tuning set the Spearman correlation of s' with the true joint error is 0.492,
+against 0.475 for eq. (4), 0.453 for eq. (3), 0.38 for s^body alone and 0.43 for s^part
+alone; β, the sets, the maximum, c, the mean over views, λ and K were chosen there
+(docs/tuning.md, "The joint spread").
 
 What it measures, and what not: the spread is the width of the likelihood around the
 estimate *among the states the filter happened to score*, in joint space. It grows
@@ -71,8 +80,8 @@ import numpy as np
 from markerless.body import BodyModel, joint_positions
 from markerless.cameras import Rig
 
-__all__ = ["PART_BETA", "SILHOUETTE_WEIGHT", "SPREAD_BETA", "frame_spread", "joint_spread", "mean_off_silhouette",
-           "off_silhouette"]
+__all__ = ["PART_BETA", "SILHOUETTE_WEIGHT", "SPREAD_BETA", "TEMPORAL_FRAMES", "TEMPORAL_WEIGHT", "frame_spread",
+           "joint_spread", "mean_off_silhouette", "off_silhouette", "smooth_spread"]
 
 SPREAD_BETA = 1.0
 """β of eq. (1) with the whole body's log-likelihood."""
@@ -82,6 +91,12 @@ PART_BETA = 8.0
 
 SILHOUETTE_WEIGHT = 2.0
 """c of eq. (4): mm of spread per mm off the silhouettes, chosen on the tuning set (docs/tuning.md)."""
+
+TEMPORAL_WEIGHT = 0.5
+"""λ of eq. (5): the share of the mean over the frames around, chosen on the tuning set (docs/tuning.md)."""
+
+TEMPORAL_FRAMES = 10
+"""K of eq. (5): the frames on either side that the mean takes, chosen on the tuning set (docs/tuning.md)."""
 
 
 def joint_spread(joints: np.ndarray, log_likelihood: np.ndarray, centre: np.ndarray,
@@ -204,3 +219,22 @@ def mean_off_silhouette(off: np.ndarray) -> np.ndarray:
     off = np.asarray(off, np.float64)
     seen = np.isfinite(off)
     return np.where(seen, off, 0.0).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)
+
+
+def smooth_spread(spread: np.ndarray, weight: float = TEMPORAL_WEIGHT, frames: int = TEMPORAL_FRAMES) -> np.ndarray:
+    """Eq. (5): a run's per-frame spreads ``(F, J)`` mm (eq. 4, in frame order) -> ``(F, J)`` mm.
+
+    Each value is blended, with ``weight``, with the mean of the same joint's finite values
+    over the ``frames`` frames on either side and its own (fewer at the run's ends). A NaN
+    (a frame with no finite likelihood) stays NaN and is left out of its neighbours' means.
+    """
+    s = np.asarray(spread, np.float64)
+    finite = np.isfinite(s)
+    zero = np.zeros((1, s.shape[1]))
+    total = np.concatenate([zero, np.cumsum(np.where(finite, s, 0.0), axis=0)])  # window sums by differences
+    count = np.concatenate([zero, np.cumsum(finite, axis=0)])
+    f = np.arange(len(s))
+    lo, hi = np.maximum(f - frames, 0), np.minimum(f + frames + 1, len(s))
+    with np.errstate(invalid="ignore"):
+        mean = (total[hi] - total[lo]) / (count[hi] - count[lo])  # 0 / 0 only where s is NaN too
+    return (1 - weight) * s + weight * mean

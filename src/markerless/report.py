@@ -360,7 +360,8 @@ def render_report(run: TrackedRun, data: dict, title: str, sequence_label: str) 
     confidence = (
         '<p class="note">How far the states the filter scored, weighted by their likelihood (the whole body\'s, '
         "and that of the part carrying the joint), move each joint "
-        "from the estimate, plus twice its distance off the silhouettes (<code>joint_spread.csv</code>): large "
+        "from the estimate, plus twice its distance off the silhouettes, each frame averaged with the 10 frames "
+        "either side (<code>joint_spread.csv</code>): large "
         "where the silhouettes cannot tell where a joint is, or show it is elsewhere. It ranks joints and frames "
         "by how much to trust them; it is not an error bar.</p>"
         '<h3>Mean joint spread (mm)</h3><canvas id="plot-spread" class="plot" width="720" height="180"></canvas>'

@@ -35,7 +35,7 @@ import numpy as np
 from markerless.body import BodyModel, joint_positions, load_preset
 from markerless.body.fit import fit_subject
 from markerless.config import TrackConfig, make_filter
-from markerless.confidence import frame_spread, off_silhouette
+from markerless.confidence import frame_spread, off_silhouette, smooth_spread
 from markerless.dynamics import load_delta
 from markerless.errors import InputError
 from markerless.export import write_model_bvh
@@ -66,11 +66,12 @@ class TrackResult:
     seconds: np.ndarray  # (F,) filter time per frame
     empty_views: np.ndarray  # (F,) views with no foreground: > 0 marks a low-confidence frame
     damaged_images: np.ndarray  # (F, V) bool: the view's image was unreadable (or wrongly sized); its mask was used
-    joint_spread_mm: np.ndarray  # (F, J) per-joint spread of the scored states (markerless.confidence)
+    joint_spread_mm: np.ndarray  # (F, J) per-joint spread over the run's frames, eq. (5) of markerless.confidence
     off_silhouettes: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (F,) joints off the foreground
     lost: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (F,) the track was lost there
     recovered: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (F,) ... and found again
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)  # (F, ...) each
+    joint_spread_frame_mm: np.ndarray = field(default_factory=lambda: np.zeros((0, len(JOINT_NAMES))))  # (F, J) eq. (4)
 
 
 def initial_subject(model: BodyModel, joints: np.ndarray) -> tuple[BodyModel, np.ndarray, np.ndarray]:
@@ -284,13 +285,15 @@ def angles_row(model: BodyModel, frame: int, state: np.ndarray) -> list:
 class _Recorder:
     """The per-frame results of a run so far, as lists that become ``track.npz`` arrays.
 
-    Each frame's joint spread (:func:`markerless.confidence.frame_spread`) is computed
-    here from the states the filter scored (``scored(step)``, ``scored_parts(step)``) and
-    the frame's masks, and the clouds are let go.
+    Each frame's joint spread (:func:`markerless.confidence.frame_spread`, eq. 4) is
+    computed here from the states the filter scored (``scored(step)``,
+    ``scored_parts(step)``) and the frame's masks, and the clouds are let go. The spread
+    a run reports, eq. (5), is taken from those over the rows a result holds
+    (:func:`~markerless.confidence.smooth_spread`): over the whole run in ``track.npz``.
     """
 
     KEYS = ("frames", "states", "log_likelihood", "n_evaluations", "seconds", "empty_views", "damaged_images",
-            "joint_spread_mm", "off_silhouettes", "lost", "recovered")
+            "joint_spread_frame_mm", "off_silhouettes", "lost", "recovered")
 
     def __init__(self, model: BodyModel, rig, scored: Callable, scored_parts: Callable) -> None:
         self.model, self.rig, self.n_views = model, rig, len(rig)
@@ -324,6 +327,7 @@ class _Recorder:
         rows = {k: v[since:] for k, v in self.lists.items()}
         F, D = len(rows["frames"]), self.model.D
         states = np.array(rows["states"], dtype=np.float64).reshape(F, D)
+        spread = np.array(rows["joint_spread_frame_mm"], dtype=np.float64).reshape(F, len(JOINT_NAMES))
         return TrackResult(
             frames=np.array(rows["frames"], dtype=np.int64), states=states,
             joints3d=joint_positions(self.model, states) if F else np.zeros((0, len(JOINT_NAMES), 3)),
@@ -332,10 +336,10 @@ class _Recorder:
             seconds=np.array(rows["seconds"], dtype=np.float64),
             empty_views=np.array(rows["empty_views"], dtype=np.int64),
             damaged_images=np.array(rows["damaged_images"], dtype=bool).reshape(F, self.n_views),
-            joint_spread_mm=np.array(rows["joint_spread_mm"], dtype=np.float64).reshape(F, len(JOINT_NAMES)),
+            joint_spread_mm=smooth_spread(spread),
             off_silhouettes=np.array(rows["off_silhouettes"], dtype=np.float64),
             lost=np.array(rows["lost"], dtype=bool), recovered=np.array(rows["recovered"], dtype=bool),
-            diagnostics={k: np.array(v[since:]) for k, v in self.diags.items()},
+            diagnostics={k: np.array(v[since:]) for k, v in self.diags.items()}, joint_spread_frame_mm=spread,
         )
 
     def arrays(self, since: int = 0) -> dict[str, np.ndarray]:
@@ -344,6 +348,7 @@ class _Recorder:
         return dict(frames=r.frames, states=r.states, joints3d=r.joints3d, log_likelihood=r.log_likelihood,
                     n_evaluations=r.n_evaluations, seconds=r.seconds, empty_views=r.empty_views,
                     damaged_images=r.damaged_images, joint_spread_mm=r.joint_spread_mm,
+                    joint_spread_frame_mm=r.joint_spread_frame_mm,
                     off_silhouettes=r.off_silhouettes, lost=r.lost, recovered=r.recovered,
                     dof_names=np.array(self.model.dof_names), joint_names=np.array(JOINT_NAMES),
                     **{f"diag_{k}": v for k, v in r.diagnostics.items()})
@@ -410,6 +415,16 @@ class _Recovery:
 
 CHECKPOINT = "checkpoint"
 """The folder ``track --resume`` continues from; removed when a run completes."""
+
+
+def _write_spread_csv(path: Path, result: TrackResult) -> None:
+    """``joint_spread.csv``: the run's joint spread (eq. 5 of :mod:`markerless.confidence`), frame by frame,
+    written beside ``path`` and moved over it."""
+    partial = path.with_name(path.name + ".partial")
+    with CsvRowWriter(partial, ["frame", *JOINT_NAMES], allow_nonfinite=True) as out:
+        for f, row in zip(result.frames, result.joint_spread_mm):
+            out.write_row([int(f), *np.round(row, 3).tolist()])
+    os.replace(partial, path)
 
 
 def _write_checkpoint(out: Path, recorder: _Recorder, flt, rng: np.random.Generator, since: int,
@@ -603,7 +618,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
             previous = step.estimate
             jcsv.write(f, joint_positions(model, step.estimate[None])[0])
             acsv.write_row(angles_row(model, f, step.estimate))
-            scsv.write_row([f, *np.round(recorder.lists["joint_spread_mm"][-1], 3).tolist()])
+            scsv.write_row([f, *np.round(recorder.lists["joint_spread_frame_mm"][-1], 3).tolist()])
             if len(recorder) % config.checkpoint_every == 0:
                 _write_checkpoint(out, recorder, flt, rng, since=saved, recover_rng=recovery.rng)
                 saved = len(recorder)
@@ -612,6 +627,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
             if progress is not None:
                 progress(f, stop, 1.0 / max(dt, 1e-9), step.log_likelihood)
     result = recorder.result()
+    _write_spread_csv(out / "joint_spread.csv", result)  # eq. (5) over the whole run, in place of each frame's own
     _savez_atomic(out / "track.npz", {**recorder.arrays(), **extra})
     shutil.rmtree(out / CHECKPOINT, ignore_errors=True)
     if len(result.frames):
