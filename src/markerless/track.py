@@ -419,12 +419,12 @@ CHECKPOINT = "checkpoint"
 
 def _write_spread_csv(path: Path, result: TrackResult) -> None:
     """``joint_spread.csv``: the run's joint spread (eq. 5 of :mod:`markerless.confidence`), frame by frame,
-    written beside ``path`` and moved over it."""
-    partial = path.with_name(path.name + ".partial")
-    with CsvRowWriter(partial, ["frame", *JOINT_NAMES], allow_nonfinite=True) as out:
+    written beside ``path`` (its name ending in ``.tmp``, as :func:`_savez_atomic`'s) and moved over it."""
+    tmp = path.with_name(path.name + ".tmp")
+    with CsvRowWriter(tmp, ["frame", *JOINT_NAMES], allow_nonfinite=True) as out:
         for f, row in zip(result.frames, result.joint_spread_mm):
             out.write_row([int(f), *np.round(row, 3).tolist()])
-    os.replace(partial, path)
+    os.replace(tmp, path)
 
 
 def _write_checkpoint(out: Path, recorder: _Recorder, flt, rng: np.random.Generator, since: int,
