@@ -3,8 +3,8 @@
 Stages, in order (DESIGN.md §1): open and validate the sequence → the first
 pose, from ``init_joints.csv`` or found from the images (:mod:`markerless.first_pose`)
 → fit the subject to it (and its radii to the first frames' silhouettes,
-:func:`body_shape`; a search's bodies, the likelier there, :func:`likeliest_start`;
-a found pose settled over them, :func:`settled_start`) → build the likelihood and the
+:func:`body_shape`; a search's bodies, the likelier there, and the found pose settled
+over them, :func:`chosen_start`) → build the likelihood and the
 filter → for each frame, observe (masks, edge maps) and step the filter → write the
 results.
 
@@ -225,20 +225,26 @@ def settled_start(sequence: Sequence, views: tuple[str, ...], config: TrackConfi
     return replace(start, pose=pose, state=x)
 
 
+def chosen_start(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, poses: list[FirstPose],
+                 delta: np.ndarray, plates: dict[str, np.ndarray] | None = None) -> Start:
+    """What a run starts from, given its candidate first poses (:func:`first_poses`): the likeliest
+    (:func:`likeliest_start`) and, where the search found it, settled over the first frames
+    (:func:`settled_start`). ``markerless track`` and ``markerless init`` both start this way."""
+    start = likeliest_start(sequence, views, config, poses, delta, plates)
+    return settled_start(sequence, views, config, start, delta, plates)
+
+
 def found_first_pose(sequence: Sequence, views: tuple[str, ...], config: TrackConfig,
                      motions: tuple[np.ndarray, ...] = ()) -> tuple[FirstPose, BodyModel, np.ndarray]:
     """``markerless init``: the pose at frame ``config.start`` found from the images, as a run without
-    ``init_joints.csv`` starts from it (:func:`find_first_poses`, :func:`likeliest_start`,
-    :func:`settled_start`).
+    ``init_joints.csv`` starts from it (:func:`find_first_poses`, :func:`chosen_start`).
 
     Returns the pose, the subject fitted to it and its state (D,). ``motions``: extra
     prior clips, ``(F, 15, 3)`` joints each.
     """
     found = find_first_poses(sequence, config.start, views, config, search_seed(config.seed), motions)
     model = initial_subject(load_preset(config.body), found[0][0].joints)[0]
-    delta = run_delta(model, config)
-    start = likeliest_start(sequence, views, config, [pose for pose, _, _ in found], delta)
-    start = settled_start(sequence, views, config, start, delta)
+    start = chosen_start(sequence, views, config, [pose for pose, _, _ in found], run_delta(model, config))
     return start.pose, start.model, start.state
 
 
@@ -554,8 +560,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
     delta = run_delta(model, config)
     resuming = _prepare_output(out, resume, overwrite)
     plates = read_plates(out) if resuming else learn_plates(sequence, list(views), config, model, state0, delta, out)
-    start = likeliest_start(sequence, tuple(views), config, poses, delta, plates)
-    start = settled_start(sequence, tuple(views), config, start, delta, plates)
+    start = chosen_start(sequence, tuple(views), config, poses, delta, plates)
     pose, model, state0, residuals, radius_factor = start.pose, start.model, start.state, start.residuals, \
         start.radius_factor
     if pose.source != "file" and say is not None:
