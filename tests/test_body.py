@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from markerless.body import joint_positions, load_preset, part_poses
-from markerless.body.fit import fit_pose, fit_subject
+from markerless.body.fit import fit_pose, fit_subject, fit_subject_frames
 from markerless.body.kinematics import axis_angle_matrices, standing_height
 from markerless.body.model import parse_preset
 from markerless.errors import InputError
@@ -169,6 +169,38 @@ def test_fit_subject_on_real_frame(model, cmu_clip):
     for f in (0, 100):
         fit = fit_subject(model, joints[f])
         assert fit.mean_residual < 15.0, (f, fit.residuals)
+
+
+def test_fit_subject_frames_takes_each_size_from_the_median_of_the_frames(model):
+    """Ten frames of noisy joints (25 mm, as 2D keypoints triangulated give) size the subject
+    nearer its truth than the first frame alone; a frame of wrong joints and one the fit
+    refuses change little; one frame is fit_subject's result."""
+    rng = np.random.default_rng(3)
+    subject = _symmetric_subject(model, rng)
+    x = np.tile(subject.rest_state(), (10, 1))
+    x[:, :4] = [300.0, -200.0, 950.0, 0.7]
+    for name, low, high in [("l_hip_flex", -0.4, 0.6), ("r_hip_flex", -0.4, 0.6), ("l_knee_flex", 0.0, 0.9),
+                            ("r_knee_flex", 0.0, 0.9), ("l_elbow_flex", 0.2, 1.5), ("r_elbow_flex", 0.2, 1.5),
+                            ("l_shoulder_flex", -0.3, 0.8), ("r_shoulder_flex", -0.3, 0.8)]:
+        x[:, model.dof_index(name)] = rng.uniform(low, high, 10)
+    truth = joint_positions(subject, x)  # (10, J, 3)
+    joints = truth + rng.normal(0.0, 25.0, truth.shape)
+    joints[:, JI["head"]] = np.nan  # BODY_25 has no head top
+    joints[4, JI["r_wrist"]] += 400.0  # a wrong detection
+    joints[7, [JI["l_hip"], JI["l_shoulder"]]] = np.nan  # a frame fit_subject refuses
+
+    def length_error(fitted):
+        return np.mean([abs(fitted.parts[k].length - subject.parts[k].length) for k in range(model.K)
+                        if model.parts[k].name != "head"])
+
+    one = fit_subject_frames(model, joints[:1])
+    alone = fit_subject(model, joints[0])
+    assert one.model == alone.model and np.array_equal(one.state, alone.state)
+    many = fit_subject_frames(model, joints)
+    assert length_error(many.model) < 0.6 * length_error(alone.model), (length_error(many.model),
+                                                                         length_error(alone.model))
+    assert many.residuals.shape == (15,) and np.isnan(many.residuals[JI["head"]])
+    assert np.nanmean(many.residuals) < 60.0  # frame 0's joints, with the sizes of all ten
 
 
 def test_fit_pose_tracks_a_moved_pose(model):

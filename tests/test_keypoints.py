@@ -289,6 +289,24 @@ def test_triangulate_sequence_frame_then_fit(tmp_path):
         triangulate_sequence_frame(open_sequence(tmp_path), 0, cameras=["C1"])
 
 
+def test_the_first_pose_from_keypoints_sizes_the_body_over_the_frames_after_it(tmp_path):
+    """Without init_joints.csv the run starts from the start frame's keypoints, and the
+    subject's sizes come from that frame and the SIZING_FRAMES - 1 after it, where there are."""
+    from markerless.config import TrackConfig
+    from markerless.first_pose import SIZING_FRAMES, first_poses
+
+    rig = default_rig(4, size=(160, 120))
+    X = _pose() + np.arange(SIZING_FRAMES + 3)[:, None, None] * [10.0, 0.0, 0.0]  # walking along x
+    _keypoint_sequence(tmp_path, rig, X, skip=("C2", 2))
+    seq = open_sequence(tmp_path)
+    [pose] = first_poses(seq, TrackConfig(), rig.names)
+    assert pose.source == "keypoints" and pose.sizing.shape == (SIZING_FRAMES, 15, 3)
+    assert np.array_equal(pose.sizing[0], pose.joints, equal_nan=True)
+    np.testing.assert_allclose(pose.sizing[2, JI["l_knee"]], X[2, JI["l_knee"]], atol=1.0)  # three views left
+    [late] = first_poses(seq, TrackConfig(start=8), rig.names)
+    assert late.frame == 8 and late.sizing.shape == (len(X) - 8, 15, 3)  # to the end of the sequence
+
+
 # --------------------------------------------------------------------------- numeric kernels
 
 

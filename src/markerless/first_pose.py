@@ -6,7 +6,9 @@ A run starts at frame ``start``. Its pose comes, in this order of preference:
    frame (checked for plausible units and placement, :func:`check_init_joints`);
 2. from the 2D keypoints of ``keypoints/<cam>/`` when two cameras or more have a
    file for that frame, triangulated (:mod:`markerless.triangulate`); a joint that
-   fewer than two views agree on is left to the subject fit's preset;
+   fewer than two views agree on is left to the subject fit's preset. The subject's
+   sizes come from that frame and the :data:`SIZING_FRAMES` − 1 after it
+   (:func:`~markerless.body.fit.fit_subject_frames`);
 3. from the images, by the search of :mod:`markerless.initialise`
    (:func:`find_first_poses`): one pose for each body it sizes to the person. The
    run keeps the one whose body its shape fit's frames find likelier
@@ -52,9 +54,10 @@ from markerless.joints import CSV_COLUMNS, JOINT_INDEX
 from markerless.likelihood import FrameScore, make_likelihood
 from markerless.observe import iter_observations
 from markerless.outline import render_silhouettes
+from markerless.triangulate import Triangulation, triangulate_sequence_frame
 
-__all__ = ["FACING_AXES", "NEAR_MM", "FirstPose", "check_init_joints", "facing_direction", "find_first_poses",
-           "first_poses", "search_seed", "write_init"]
+__all__ = ["FACING_AXES", "NEAR_MM", "SIZING_FRAMES", "FirstPose", "check_init_joints", "facing_direction",
+           "find_first_poses", "first_poses", "search_seed", "write_init"]
 
 SEARCH_STREAM = 1
 """The run's seed and this number seed the search's own generator (``default_rng([seed, 1])``)."""
@@ -72,7 +75,9 @@ class FirstPose:
     ambiguous: the best pose facing the other way scored within
     :data:`~markerless.initialise.AMBIGUOUS_MARGIN` of it (the heading may be wrong);
     proportions: for a search, the body it was found with (``"preset"`` or ``"mocap"``,
-    :func:`~markerless.initialise.sized_bodies`), else empty.
+    :func:`~markerless.initialise.sized_bodies`), else empty;
+    sizing: for keypoints, (F, 15, 3) world mm, the joints triangulated at ``frame``
+    and the frames after it that size the subject (``sizing[0]`` is ``joints``), else None.
     """
 
     frame: int
@@ -81,10 +86,15 @@ class FirstPose:
     confidence: float = float("nan")
     ambiguous: bool = False
     proportions: str = ""
+    sizing: NDArray[np.float64] | None = None
 
 
 FACING_AXES = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
 """The world axes a ``facing`` hint may name."""
+
+SIZING_FRAMES = 10
+"""Frames of triangulated keypoints, from the first pose's on, that size the subject: one frame's
+joints are tens of mm off (docs/tuning.md, "The subject's sizes from several frames of keypoints")."""
 
 NEAR_MM = 100.0
 """A camera nearer than this to the person on the floor gives no direction to face."""
@@ -169,19 +179,35 @@ def _from_file(sequence: Sequence, frame: int, rig: Rig) -> FirstPose | None:
     return FirstPose(frame=frame, joints=joints[rows[0]], source="file")
 
 
-def _from_keypoints(sequence: Sequence, frame: int, views: tuple[str, ...]) -> FirstPose | None:
-    """The joints triangulated from the keypoint files of ``frame``; None with fewer than two such views."""
-    from markerless.triangulate import triangulate_sequence_frame
-
+def _triangulated(sequence: Sequence, frame: int, views: tuple[str, ...]
+                  ) -> tuple[Triangulation, list[str]] | None:
+    """The keypoint files of ``frame`` triangulated, and the views that have them; None with fewer than
+    two such views or more than 5 of the 15 joints missing (the body is not there, whatever the files say)."""
     names = [v for v in views if sequence.has_keypoints(v) and sequence.read_keypoints(v, frame) is not None]
     if len(names) < 2:
         return None
     tri = triangulate_sequence_frame(sequence, frame, names)
-    if np.isnan(tri.joints).all(axis=1).sum() > 5:  # the body is not there, whatever the files say
+    if np.isnan(tri.joints).all(axis=1).sum() > 5:
         return None
+    return tri, names
+
+
+def _from_keypoints(sequence: Sequence, frame: int, views: tuple[str, ...]) -> FirstPose | None:
+    """The joints triangulated from the keypoint files of ``frame``, and of the frames after it for the
+    subject's sizes (:data:`SIZING_FRAMES`); None with fewer than two views with keypoints at ``frame``."""
+    found = _triangulated(sequence, frame, views)
+    if found is None:
+        return None
+    tri, names = found
     check_init_joints(tri.joints, sequence.rig.subset(names), sequence.root / "keypoints", frame)
+    sizing = [tri.joints]
+    for f in range(frame + 1, min(frame + SIZING_FRAMES, sequence.n_frames)):
+        later = _triangulated(sequence, f, views)
+        if later is not None:
+            sizing.append(later[0].joints)
     return FirstPose(frame=frame, joints=tri.joints, source="keypoints",
-                     confidence=float(np.nanmean(np.where(np.isnan(tri.joints[:, 0]), np.nan, tri.confidence))))
+                     confidence=float(np.nanmean(np.where(np.isnan(tri.joints[:, 0]), np.nan, tri.confidence))),
+                     sizing=np.stack(sizing))
 
 
 # ------------------------------------------------------------------ from the images

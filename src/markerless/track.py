@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from markerless.body import BodyModel, joint_positions, load_preset
-from markerless.body.fit import fit_subject
+from markerless.body.fit import fit_subject_frames
 from markerless.config import TrackConfig, make_filter
 from markerless.confidence import frame_spread, off_silhouette, smooth_spread
 from markerless.dynamics import load_delta
@@ -74,16 +74,23 @@ class TrackResult:
     joint_spread_frame_mm: np.ndarray = field(default_factory=lambda: np.zeros((0, len(JOINT_NAMES))))  # (F, J) eq. (4)
 
 
-def initial_subject(model: BodyModel, joints: np.ndarray) -> tuple[BodyModel, np.ndarray, np.ndarray]:
-    """Fit the subject to its first pose's joints (J, 3): (model, state (D,), residuals (J,))."""
-    fit = _fit_subject_memo(model, np.ascontiguousarray(joints, dtype=np.float64).tobytes())
+def initial_subject(model: BodyModel, joints: np.ndarray, sizing: np.ndarray | None = None
+                    ) -> tuple[BodyModel, np.ndarray, np.ndarray]:
+    """Fit the subject to its first pose's joints (J, 3): (model, state (D,), residuals (J,)).
+
+    ``sizing (F, J, 3)``: frames whose joints size it, the first pose's first
+    (``FirstPose.sizing``, :func:`~markerless.body.fit.fit_subject_frames`); else
+    the first pose's alone.
+    """
+    frames = np.ascontiguousarray(joints if sizing is None else sizing, dtype=np.float64).reshape(-1, 15, 3)
+    fit = _fit_subject_memo(model, frames.tobytes())
     return fit.model, fit.state.copy(), fit.residuals.copy()
 
 
 @functools.lru_cache(maxsize=16)
 def _fit_subject_memo(model: BodyModel, joints: bytes):
-    """:func:`fit_subject` once per model and joints (it is deterministic; sweeps reuse it)."""
-    return fit_subject(model, np.frombuffer(joints, dtype=np.float64).reshape(-1, 3))
+    """:func:`fit_subject_frames` once per model and joints (it is deterministic; sweeps reuse it)."""
+    return fit_subject_frames(model, np.frombuffer(joints, dtype=np.float64).reshape(-1, 15, 3))
 
 
 def subject_arrays(model: BodyModel, body: str) -> dict[str, np.ndarray]:
@@ -179,7 +186,7 @@ def likeliest_start(sequence: Sequence, views: tuple[str, ...], config: TrackCon
     """
     best = None
     for pose in poses:
-        model, state0, residuals = initial_subject(load_preset(config.body), pose.joints)
+        model, state0, residuals = initial_subject(load_preset(config.body), pose.joints, pose.sizing)
         model, factor, total = body_shape(sequence, views, config, model, state0, delta, plates)
         if best is None or total > best.fit_log_likelihood:  # NaN never wins
             best = Start(pose, model, state0, residuals, factor, total)
@@ -556,7 +563,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
     read_keypoints = keypoint_reader(sequence, tuple(views), rig) if config.keypoints else None
     threads.update(0)
     poses = first_poses(sequence, config, tuple(views))
-    model, state0, _ = initial_subject(load_preset(config.body), poses[0].joints)
+    model, state0, _ = initial_subject(load_preset(config.body), poses[0].joints, poses[0].sizing)
     delta = run_delta(model, config)
     resuming = _prepare_output(out, resume, overwrite)
     plates = read_plates(out) if resuming else learn_plates(sequence, list(views), config, model, state0, delta, out)
@@ -568,8 +575,8 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
             f"init_joints.csv has no row for frame {config.start}"
         if pose.source == "keypoints":
             hint = "" if config.keypoints else "; --keypoints scores every frame against them too"
-            say(f"{where}: the first pose is triangulated from keypoints/ (mean confidence {pose.confidence:.2f})"
-                f"{hint}")
+            say(f"{where}: the first pose is triangulated from keypoints/ (mean confidence {pose.confidence:.2f}), "
+                f"the body's sizes from {len(pose.sizing)} frames of them{hint}")
         else:
             doubt = ("; the heading is ambiguous: check OUT/first_pose.csv, and say which way the person faces with "
                      "--facing if it is wrong" if pose.ambiguous else "")

@@ -6,6 +6,10 @@ non-linear least squares (``scipy.optimize.least_squares``, trust-region
 reflective, joint limits as bounds). Left and right parts share their sizes
 (``mirror`` in the preset). Radii are scaled with the body's size.
 
+:func:`fit_subject_frames` takes the sizes from several frames, as the median of
+each frame's fit: the first pose triangulated from 2D keypoints is noisy, and a
+run's next frames are at hand.
+
 :func:`fit_pose` / :func:`fit_poses` fit only the pose, sizes fixed, frame after
 frame with a warm start; they map a motion's joints onto the model's states.
 
@@ -295,6 +299,46 @@ def fit_subject(model: BodyModel, joints: np.ndarray) -> FitResult:
     subject = _apply_sizes(model, layout, z[D:], radius_scale=fitted_len / preset_len)
     state = subject.clip(z[:D])
     err = np.linalg.norm(joint_positions(subject, state[None])[0] - given, axis=-1)
+    return FitResult(model=subject, state=state, residuals=err)
+
+
+def fit_subject_frames(model: BodyModel, joints: np.ndarray) -> FitResult:
+    """Fit the subject's sizes to several frames of joints (F, J, 3), and its pose to the first.
+
+    Each frame is fitted alone (:func:`fit_subject`); a size is the median of its
+    values over the frames whose joints it moves, so that the noise of one frame's
+    joints (2D keypoints, triangulated) and a frame of wrong detections move it
+    little; a frame that :func:`fit_subject` refuses (a hip and a shoulder missing)
+    is left out. The pose is then fitted to frame 0's joints with those sizes
+    (:func:`fit_pose`), and the residuals are frame 0's. One frame is
+    :func:`fit_subject`'s result, bit for bit.
+    """
+    joints = np.asarray(joints, dtype=float)
+    if joints.ndim != 3:
+        raise InputError(f"expected frames × 15 joints × 3 coordinates, got shape {joints.shape}", field="joints")
+    first = fit_subject(model, joints[0])
+    if len(joints) == 1:
+        return first
+    layout, s0 = _size_layout(model)
+    rows = []  # (frames, S): each frame's sizes, NaN where its joints leave a size free
+    for f, frame in enumerate(joints):
+        try:
+            fit = first if f == 0 else fit_subject(model, frame)
+        except InputError:
+            continue
+        seen = _sizes_seen(model, layout, s0, initial_state(model, frame), ~np.isnan(frame).all(axis=-1))
+        sizes = np.array([fit.model.parts[k].length if what == "length" else fit.model.offsets[k, c]
+                          for k, what, c in layout])
+        rows.append(np.where(seen, sizes, np.nan))
+    rows = np.array(rows)
+    seen_once = ~np.isnan(rows).all(axis=0)
+    sizes = s0.copy()
+    sizes[seen_once] = np.nanmedian(rows[:, seen_once], axis=0)
+    preset_len = sum(model.parts[k].length for k, what, _ in layout if what == "length")
+    fitted_len = sum(v for (k, what, _), v in zip(layout, sizes) if what == "length")
+    subject = _apply_sizes(model, layout, sizes, radius_scale=fitted_len / preset_len)
+    state = fit_pose(subject, joints[0], first.state)
+    err = np.linalg.norm(joint_positions(subject, state[None])[0] - joints[0], axis=-1)
     return FitResult(model=subject, state=state, residuals=err)
 
 
