@@ -90,6 +90,27 @@ def unseen_names(names: list[str], family: bool) -> list[str]:
     return names
 
 
+def chosen_sequences(tuning: bool, test: bool, family: bool,
+                     only: list[str]) -> list[tuple[str, Path, tuple[str, ...]]]:
+    """(name, folder, views) of the sequences a script's ``--tuning``, ``--test``, ``--family`` and names ask for,
+    rendered where missing: a set of ``recipes.toml`` on views C1-C4, else the unseen family's sequences on their
+    headline views."""
+    import sys
+
+    if tuning or test:
+        from make_sequences import RECIPES, ensure_sequences, load_recipes
+
+        recipes = load_recipes(RECIPES)
+        names = [s.name for s in recipes.sequences if s.set == ("tuning" if tuning else "test")]
+        done = ensure_sequences(recipes, names=names, log=lambda m: print("  " + m, file=sys.stderr))
+        return [(n, Path(folder), ("C1", "C2", "C3", "C4")) for n, (_, folder) in done.items()]
+    from make_unseen import ensure_family, load_family
+
+    done = ensure_family(load_family(), names=unseen_names(only, family),
+                         log=lambda m: print("  " + m, file=sys.stderr))
+    return [(n, Path(folder), recipe.headline) for n, (recipe, folder) in done.items()]
+
+
 def linked_copy(folder: Path, into: Path, leave: tuple[str, ...] = ()) -> Path:
     """``folder`` as a folder of links in ``into``, less the entries named in ``leave``."""
     into.mkdir(parents=True, exist_ok=True)

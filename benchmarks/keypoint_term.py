@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import linked_copy, machine, truth_errors, unseen_names
+from _common import chosen_sequences, linked_copy, machine, truth_errors
 from markerless.io.joints_csv import read_joints_csv
 from markerless.io.sequence import open_sequence
 from markerless.joints import JOINT_INDEX
@@ -76,22 +76,6 @@ def triangulated_error(linked: Path, folder: Path, views: tuple[str, ...]) -> fl
     return float(np.nanmean(truth_errors(folder, [0], tri.joints[None])))
 
 
-def sequences(args: argparse.Namespace) -> list[tuple[str, Path, tuple[str, ...]]]:
-    """(name, folder, views) of the sequences asked for."""
-    if args.tuning or args.test:
-        from make_sequences import RECIPES, ensure_sequences, load_recipes
-
-        recipes = load_recipes(RECIPES)
-        names = [s.name for s in recipes.sequences if s.set == ("tuning" if args.tuning else "test")]
-        done = ensure_sequences(recipes, names=names, log=lambda m: print("  " + m, file=sys.stderr))
-        return [(n, Path(folder), ("C1", "C2", "C3", "C4")) for n, (_, folder) in done.items()]
-    from make_unseen import ensure_family, load_family
-
-    done = ensure_family(load_family(), names=unseen_names(args.only, args.family),
-                         log=lambda m: print("  " + m, file=sys.stderr))
-    return [(n, Path(folder), recipe.headline) for n, (recipe, folder) in done.items()]
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--settings", nargs="+", default=["{}", '{"keypoints": true}'],
@@ -106,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("only", nargs="*", default=[], help="unseen sequences by name")
     args = parser.parse_args(argv)
     settings = [json.loads(s) for s in args.settings]
-    seqs = sequences(args)
+    seqs = chosen_sequences(args.tuning, args.test, args.family, args.only)
     if not seqs:
         print("no sequences: name some, or pass --family or --tuning", file=sys.stderr)
         return 2

@@ -28,7 +28,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
                "markerless.rerun_log", "markerless.triangulate", "markerless.confidence", "markerless.initialise",
                "markerless.shape", "markerless.recovery"),
     "runner": ("markerless.config", "markerless.scene", "markerless.first_pose", "markerless.track",
-               "markerless.evaluate", "markerless.smooth", "markerless.batch"),
+               "markerless.evaluate", "markerless.smooth", "markerless.refine", "markerless.batch"),
     "interface": ("markerless.cli",),
 }
 """Each layer's modules (a name stands for the module and everything under it), from the bottom up.

@@ -510,6 +510,24 @@ def smooth(
                   f"{result.cutoff_hz:g} Hz ({result.fps:g} fps, from the {result.fps_source})", highlight=False)
 
 
+@app.command()
+def refine(
+    out: Path = typer.Argument(..., help="Output folder of `markerless track` (left as it is).", file_okay=False),
+    dest: Path = typer.Option(..., "--out", help="Folder for the refined run (same files as OUT).", file_okay=False),
+    sequence: Path | None = typer.Option(None, "--sequence", help="The run's sequence folder, if it has moved.",
+                                         file_okay=False),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace a run already in --out."),
+) -> None:
+    """Take a run's filter backwards over its frames, each frame the likelier of the two estimates, into a new
+    run folder (offline; twice the filter's time)."""
+    from markerless.refine import refine_run
+
+    with user_errors():
+        result = refine_run(out, dest, sequence=sequence, overwrite=overwrite)
+    console.print(f"wrote [bold]{escape(str(result.out))}[/]: {result.n_frames} frames, the forward estimate kept "
+                  f"in {result.n_from_forward}", highlight=False)
+
+
 def _synth_cached(out: Path, motion: Path | None, frames: int, cameras: int, seed: int) -> Path:
     """Render the demo sequence unless ``out`` already holds the same one."""
     import tomllib

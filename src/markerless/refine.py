@@ -1,0 +1,226 @@
+"""Offline refinement of a tracked run: the run's filter taken backwards, fused with the forward run.
+
+A causal filter that loses a limb at frame t may find it again at t + 30, but the frames
+between keep the lost limb. Offline, the frames after t are at hand. ``markerless refine
+OUT --out REFINED`` (:func:`refine_run`) runs the same filter, with the run's body, δ,
+likelihood and settings, from the run's last frame back to its first, and at every
+frame keeps the likelier of two estimates, both scored with the likelihood of eq. (3)
+of Dong & DeSouza against the frame's whole foreground:
+
+    X_b(t) = the filter's estimate at frame t, tracked from X(t + 1)     (the backward step)
+    X(t)   = argmax ℓ(x | frame t) over x ∈ {X_b(t), X_f(t)}             (the fusion)
+
+where X_f(t) is the forward run's estimate and X(T) = X_f(T) at the last frame. Where the
+forward estimate wins, the backward filter starts again from it (:func:`fuse_backward`).
+So every frame scores at least as high as in the forward run, and a limb the forward
+run found late is carried back through the frames where it had lost it.
+
+On the tuning set this lowered the mean 3D error in every one of 9 runs (46.7 → 42.6
+mm), where the forward filter with twice the particles, the same evaluations, did not
+(47.1 mm; docs/tuning.md, "A backward pass, fused with the forward run"). It doubles the
+filter's cost, so it is a step of its own, like ``markerless smooth``, and the raw run
+is kept.
+
+The refined run is a run folder of the same layout (DESIGN.md §5): ``joints3d.csv``,
+``angles.csv``, ``joint_spread.csv``, ``track.npz`` (every array of the source, with
+``states``, ``joints3d``, ``log_likelihood`` and the spread those of the refined
+estimates, plus ``refined_from_forward (F,)``, the frames where the forward estimate was
+kept, and ``refine_n_evaluations (F,)``, the backward pass's likelihood evaluations beside
+the forward run's ``n_evaluations``), ``run.toml`` (the source's, plus a ``[refine]`` table) and ``motion.bvh``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from markerless.body import joint_positions
+from markerless.config import TrackConfig, make_filter
+from markerless.confidence import frame_spread, off_silhouette, smooth_spread
+from markerless.errors import InputError
+from markerless.export import run_fps, write_model_bvh
+from markerless.filters.base import Filter
+from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter
+from markerless.io.run import clear_run, load_run, run_files
+from markerless.io.sequence import open_sequence
+from markerless.io.toml_text import toml_string
+from markerless.joints import JOINT_NAMES
+from markerless.likelihood import FrameScore, make_likelihood
+from markerless.observe import Observation, iter_observations
+from markerless.scene import near_model, read_plates
+from markerless.track import angles_row, keypoint_reader
+
+__all__ = ["BLOCK_FRAMES", "REFINE_STREAM", "Backward", "RefineResult", "fuse_backward", "refine_run"]
+
+REFINE_STREAM = 5
+"""The run's seed and this number seed the backward pass's generator."""
+
+BLOCK_FRAMES = 25
+"""Frames read forwards at a time and tracked backwards: a video is decoded forwards."""
+
+
+@dataclass(frozen=True)
+class Backward:
+    """The backward pass over F frames (:func:`fuse_backward`)."""
+
+    states: NDArray[np.float64]  # (F, D) X(t)
+    from_forward: NDArray[np.bool_]  # (F,) where X_f(t) won
+    log_likelihood: NDArray[np.float64]  # (F,) each backward step's estimate as the filter scored it; NaN where X_f won
+    spread: NDArray[np.float64]  # (F, J) mm, each backward step's joint spread (eq. 4); NaN where X_f won
+    n_evaluations: NDArray[np.int64]  # (F,) the backward pass's likelihood evaluations
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """What :func:`refine_run` wrote: the folder, the frames, and in how many the forward estimate was kept."""
+
+    out: Path
+    n_frames: int
+    n_from_forward: int
+
+
+def fuse_backward(forward: NDArray[np.float64], observations: Iterable[Observation], flt: Filter,
+                  step_score: Callable[[int, Observation, NDArray[np.float64]], FrameScore],
+                  whole_score: Callable[[Observation, NDArray[np.float64]], NDArray[np.float64]],
+                  rng: np.random.Generator, spread: Callable[[object, Observation], NDArray[np.float64]]
+                  ) -> Backward:
+    """The backward pass of the module docstring over one run.
+
+    Parameters
+    ----------
+    forward : (F, D)
+        The forward run's estimates X_f, frame by frame.
+    observations:
+        The F frames' observations, the last frame first.
+    flt:
+        The run's filter (its settings, body and δ), not yet initialised.
+    step_score:
+        ``(t, obs, previous (D,)) -> FrameScore``: what the filter scores row t's frame with,
+        given the estimate of the frame after it (the run's foreground near the body, its keypoints).
+    whole_score:
+        ``(obs, states (2, D)) -> (2,)``: the log-likelihood of the two candidates against the
+        frame's whole foreground.
+    rng:
+        The backward pass's generator.
+    spread:
+        ``(step, obs) -> (J,)``: a backward step's joint spread (eq. 4 of :mod:`markerless.confidence`).
+
+    Returns
+    -------
+    Backward
+    """
+    F, D = forward.shape
+    states, from_forward = np.empty((F, D)), np.ones(F, dtype=bool)
+    log_likelihood, spreads = np.full(F, np.nan), np.full((F, len(JOINT_NAMES)), np.nan)
+    evaluations = np.zeros(F, dtype=np.int64)
+    x = forward[F - 1]
+    flt.initialise(x, rng)
+    for t, obs in zip(range(F - 1, -1, -1), observations):
+        if t < F - 1:
+            step = flt.step(step_score(t, obs, x))
+            mine, theirs = whole_score(obs, np.stack([step.estimate, forward[t]]))
+            evaluations[t] = step.n_evaluations + 2
+            if mine >= theirs:
+                x, from_forward[t] = step.estimate, False
+                log_likelihood[t], spreads[t] = step.log_likelihood, spread(step, obs)
+            else:
+                x = forward[t]
+                flt.initialise(x, rng)  # the filter starts again from the forward estimate
+        states[t] = x
+    return Backward(states, from_forward, log_likelihood, spreads, evaluations)
+
+
+def _backwards(sequence, config: TrackConfig, views: list[str], frames: NDArray[np.int64], plates):
+    """The observations of ``frames`` (consecutive), last first, read forwards in blocks of BLOCK_FRAMES."""
+    stop = int(frames[-1]) + 1
+    while stop > frames[0]:
+        start = max(int(frames[0]), stop - BLOCK_FRAMES)
+        block = [obs for _, obs in iter_observations(sequence, config.observe_params, views, start, stop, plates)]
+        if len(block) != stop - start:
+            raise InputError(f"frames {start}-{stop - 1} could not all be read", path=sequence.root, frame=start)
+        yield from reversed(block)
+        stop = start
+
+
+def refine_run(src: str | Path, out: str | Path, sequence: str | Path | None = None,
+               overwrite: bool = False) -> RefineResult:
+    """Write the run in ``src``, refined by a backward pass (module docstring), as a run folder ``out``.
+
+    ``sequence``: the run's sequence folder, if not where ``run.toml`` says.
+
+    Raises
+    ------
+    InputError
+        ``out`` is ``src`` or already holds a run (and not ``overwrite``); the source is not
+        a complete run, was smoothed or refined already, or its frames are not consecutive;
+        the sequence cannot be found.
+    """
+    src, out = Path(src), Path(out)
+    if out.resolve() == src.resolve():
+        raise InputError("the refined run needs its own folder: the forward run is kept", path=out, field="--out")
+    if not overwrite and run_files(out):
+        raise InputError(f"already holds a run ({', '.join(run_files(out))}); pass --overwrite to replace it",
+                         path=out, field="--out")
+    run = load_run(src)
+    for done in ("smoothing", "refine"):
+        if done in run.settings:
+            raise InputError(f"this run was {'smoothed' if done == 'smoothing' else 'refined'} already; refine the "
+                             "forward run instead", path=src / "run.toml", field=done)
+    if run.n_frames < 2 or np.any(np.diff(run.frames) != 1):
+        raise InputError("a run of two consecutive frames or more is needed", path=src / "track.npz", field="frames")
+    config, named = TrackConfig.from_toml(src / "run.toml")
+    seq_path = Path(sequence) if sequence is not None else named
+    if seq_path is None or not seq_path.is_dir():
+        raise InputError(f"the run's sequence {str(seq_path)!r} is not a folder: pass --sequence",
+                         path=src / "run.toml", field="sequence")
+    seq = open_sequence(seq_path)
+    views = list(run.views)
+    model, rig = run.model, seq.rig.subset(views)
+    likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
+    flt = make_filter(config, model, np.asarray(run.arrays["delta"], dtype=np.float64), n_views=len(views))
+    read_keypoints = keypoint_reader(seq, tuple(views), rig) if config.keypoints else None
+
+    def step_score(t: int, obs: Observation, previous: np.ndarray) -> FrameScore:
+        obs = near_model(obs, model, previous, rig, config)  # as the forward run saw its frames
+        if read_keypoints is not None:
+            obs.keypoints = read_keypoints(int(run.frames[t]), joint_positions(model, previous[None])[0])
+        return FrameScore(likelihood, obs)
+
+    def spread(step, obs: Observation) -> np.ndarray:
+        off = off_silhouette(rig, obs.masks, joint_positions(model, step.estimate[None])[0])
+        return frame_spread(model, step.estimate, *flt.scored(step), *flt.scored_parts(step), off)
+
+    back = fuse_backward(run.states, _backwards(seq, config, views, run.frames, read_plates(src)), flt, step_score,
+                         lambda obs, x: likelihood(x, obs).total, np.random.default_rng([config.seed, REFINE_STREAM]),
+                         spread)
+    states, from_forward = back.states, back.from_forward
+    log_likelihood = np.where(from_forward, run.log_likelihood, back.log_likelihood)
+    frame_spreads = np.where(from_forward[:, None], run.arrays["joint_spread_frame_mm"], back.spread)
+    joints = joint_positions(model, states)  # (F, J, 3)
+
+    out.mkdir(parents=True, exist_ok=True)
+    clear_run(out)  # a previous run's files (metrics, report, overlays) no longer apply
+    reported = smooth_spread(frame_spreads)
+    with JointsCsvWriter(out / "joints3d.csv") as jcsv, \
+            CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names]) as acsv, \
+            CsvRowWriter(out / "joint_spread.csv", ["frame", *JOINT_NAMES], allow_nonfinite=True) as scsv:
+        for f, state, joint, s in zip(run.frames.tolist(), states, joints, reported):
+            jcsv.write(f, joint)
+            acsv.write_row(angles_row(model, f, state))
+            scsv.write_row([f, *np.round(s, 3).tolist()])
+    arrays = {**run.arrays, "states": states, "joints3d": joints, "log_likelihood": log_likelihood,
+              "joint_spread_frame_mm": frame_spreads, "joint_spread_mm": reported,
+              "refined_from_forward": from_forward, "refine_n_evaluations": back.n_evaluations}
+    np.savez(out / "track.npz", **arrays)
+    text = (src / "run.toml").read_text(encoding="utf-8")
+    (out / "run.toml").write_text(
+        text.rstrip("\n") + "\n\n# `markerless refine`: the run in `source`, taken backwards and fused with its own "
+        "estimates\n# (markerless.refine).\n"
+        f"[refine]\nsource = {toml_string(str(src.resolve()))}\nfrom_forward = {int(from_forward.sum())}\n",
+        encoding="utf-8")
+    write_model_bvh(out / "motion.bvh", model, states, run_fps(run, src, None, default=seq.fps)[0])
+    return RefineResult(out, run.n_frames, int(from_forward.sum()))
