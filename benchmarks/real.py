@@ -1,7 +1,7 @@
 """The real recording end to end: distance to the hand-annotated peer estimate (there is no ground truth).
 
     python benchmarks/real.py [--seeds 0 1 2] [--real-dir ../shared/data/real/pose2sim-static] [--no-init]
-                              [--facing=-x]
+                              [--facing=-x] [--refine]
 
 Tracks ``pose2sim-static`` (a man standing still in a T-pose, 4 calibrated 1080×1920
 cameras, 11 frames; its README says how its plates and peer were made) with
@@ -13,7 +13,8 @@ recall (``markerless evaluate``). The peer is good to 2-4 cm by its maker's acco
 calibration's views disagree by about 20 px (the README), so distances of a few
 centimetres are what agreement looks like here. ``--no-init`` tracks a copy of the folder
 (linked) without its ``init_joints.csv``, as a user's recording: the run finds its first
-pose from the images (issue 23's target: frame 0 within 60 mm of the peer).
+pose from the images (issue 23's target: frame 0 within 60 mm of the peer). ``--refine``
+scores each run after ``markerless refine`` (the filter taken backwards, fused with it).
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ from _common import machine, without_init
 from markerless.evaluate import evaluate_run
 from markerless.io.joints_csv import read_joints_csv
 from markerless.joints import JOINT_NAMES
+from markerless.io.run import load_run
+from markerless.refine import refine_run
 from markerless.track import TrackConfig, track_sequence
 
 _LAYOUT = Path("shared", "data", "real", "pose2sim-static")
@@ -49,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="where the runs go (default: a temporary folder)")
     parser.add_argument("--no-init", action="store_true", help="track without init_joints.csv (first pose searched)")
     parser.add_argument("--facing", default="", help="TrackConfig.facing for the search (the README: he faces -x)")
+    parser.add_argument("--refine", action="store_true", help="score each run after `markerless refine`")
     args = parser.parse_args(argv)
     seq = args.real_dir or find_real_dir()
     if seq is None or not (seq / "calibration.toml").is_file():
@@ -56,7 +60,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     _, peer = read_joints_csv(seq / "peer_manual.csv")
     facing = f", --facing {args.facing}" if args.facing else ""
-    print(f"{seq.name}, TrackConfig defaults{', no init_joints.csv' if args.no_init else ''}{facing}, {machine()}\n")
+    refined = ", refined (markerless refine)" if args.refine else ""
+    print(f"{seq.name}, TrackConfig defaults{', no init_joints.csv' if args.no_init else ''}{facing}{refined}, "
+          f"{machine()}\n")
     print("| seed | frame 0 (mm) | all frames (mm) | farthest joints (mm, all frames) | mean spread (mm) | "
           "precision | recall |\n|---|---|---|---|---|---|---|")
     rows = []
@@ -65,12 +71,16 @@ def main(argv: list[str] | None = None) -> int:
         tracked = without_init(seq, root / "without_init" / seq.name) if args.no_init else seq
         for seed in args.seeds:
             out = root / f"seed{seed}"
-            result = track_sequence(tracked, out, TrackConfig(seed=seed, facing=args.facing), overwrite=True)
+            track_sequence(tracked, out, TrackConfig(seed=seed, facing=args.facing), overwrite=True)
+            if args.refine:
+                out = refine_run(out, root / f"seed{seed}_refined", overwrite=True).out
+            result = load_run(out)
             metrics = evaluate_run(out, seq)
             d = np.linalg.norm(result.joints3d - peer[result.frames], axis=-1)  # (F, J)
             per_joint = d.mean(axis=0)
             far = ", ".join(f"{JOINT_NAMES[j]} {per_joint[j]:.0f}" for j in np.argsort(-per_joint)[:3])
-            rows.append((d[0].mean(), d.mean(), result.joint_spread_mm.mean(), metrics.precision, metrics.recall))
+            rows.append((d[0].mean(), d.mean(), result.arrays["joint_spread_mm"].mean(), metrics.precision,
+                         metrics.recall))
             print(f"| {seed} | {d[0].mean():.1f} | {d.mean():.1f} | {far} | {rows[-1][2]:.0f} | "
                   f"{metrics.precision:.3f} | {metrics.recall:.3f} |", flush=True)
     r = np.array(rows)

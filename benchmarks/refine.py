@@ -1,19 +1,20 @@
 """`markerless refine` against its forward run, and against the forward filter with twice the particles.
 
     # the tuning set (benchmarks/recipes.toml's tuning clips), seeds 0-2
-    python benchmarks/refine.py --tuning --seeds 0 1 2 --double
+    python benchmarks/refine.py --tuning --seeds 0 1 2 --passes 1 2 3 --double
     # the unseen family (benchmarks/unseen.toml), and the test set
     python benchmarks/refine.py --family --seeds 0 1 2 --double
     python benchmarks/refine.py --test --seeds 0 1 2
 
 Each sequence (views C1-C4; the unseen family's headline views) is tracked with
-``TrackConfig``'s defaults, once per seed, and the run refined (``markerless.refine``:
-the filter taken backwards from the last frame, each frame the likelier of its estimate
-and the forward run's). ``--double`` also tracks with twice the hierarchical filter's
-particles (600 + 1000), which costs the evaluations of the forward run and its backward
-pass together. A Markdown table gives per sequence the mean 3D error (mm, mean over the
-seeds) of each, the share of frames where the forward estimate was kept, and the
-likelihood evaluations per frame. Two runs at a time, one numba thread each.
+``TrackConfig``'s defaults, once per seed, and the run refined with each number of
+``--passes`` (``markerless.refine``: the filter taken backwards from the last frame, then
+forwards, in turn, each frame the likelier of its estimate and the one before).
+``--double`` also tracks with twice the hierarchical filter's particles (600 + 1000), which
+costs the evaluations of the forward run and one pass together. A Markdown table gives per
+sequence the mean 3D error (mm, mean over the seeds) of each, the share of frames where the
+forward run's estimate was kept by the most passes, and the likelihood evaluations per
+frame. Two runs at a time, one numba thread each.
 """
 
 from __future__ import annotations
@@ -35,8 +36,8 @@ DOUBLE = {"coarse": 600, "fine": 1000}
 """Twice the hierarchical filter's default particles (300 + 500)."""
 
 
-def run_one(job: tuple[str, str, int, str, bool]) -> dict:
-    """The forward run, its refinement and (``double``) the run with twice the particles, scored."""
+def run_one(job: tuple[str, str, int, str, bool, tuple[int, ...]]) -> dict:
+    """The forward run, its refinements and (``double``) the run with twice the particles, scored."""
     from dataclasses import replace
 
     from markerless.io.joints_csv import read_joints_csv
@@ -44,21 +45,23 @@ def run_one(job: tuple[str, str, int, str, bool]) -> dict:
     from markerless.refine import refine_run
     from markerless.track import TrackConfig, track_sequence
 
-    folder, views, seed, tmp, double = Path(job[0]), tuple(job[1].split(",")), job[2], Path(job[3]), job[4]
+    folder, views, seed, tmp, double, passes = Path(job[0]), tuple(job[1].split(",")), job[2], Path(job[3]), job[4], \
+        job[5]
     config = TrackConfig(views=views, seed=seed)
 
     def error(out: Path) -> float:
         return float(truth_errors(folder, *read_joints_csv(out / "joints3d.csv")).mean())
 
-    forward, refined = tmp / f"{folder.name}_{seed}_forward", tmp / f"{folder.name}_{seed}_refined"
+    forward = tmp / f"{folder.name}_{seed}_forward"
     track_sequence(folder, forward, config)
-    refine_run(forward, refined)
-    run = load_run(refined)
-    record = {"forward": error(forward), "refined": error(refined),
-              "kept": float(run.arrays["refined_from_forward"].mean()),
-              "evaluations": float(np.mean(run.arrays["n_evaluations"])),
-              "refine_evaluations": float(np.mean(run.arrays["refine_n_evaluations"])),
+    record = {"forward": error(forward), "evaluations": float(np.mean(load_run(forward).arrays["n_evaluations"])),
               "double": float("nan"), "double_evaluations": float("nan")}
+    for n in passes:
+        refined = refine_run(forward, tmp / f"{folder.name}_{seed}_refined{n}", passes=n).out
+        run = load_run(refined)
+        record[f"refined{n}"] = error(refined)
+        record[f"evaluations{n}"] = record["evaluations"] + float(np.mean(run.arrays["refine_n_evaluations"]))
+        record["kept"] = float(np.mean(run.arrays["refined_pass"] == 0))
     if double:
         out = tmp / f"{folder.name}_{seed}_double"
         track_sequence(folder, out, replace(config, **DOUBLE))
@@ -74,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--test", action="store_true", help="the test set (else the unseen family)")
     parser.add_argument("--family", action="store_true", help="every sequence of the unseen family")
     parser.add_argument("--double", action="store_true", help="also track with twice the particles")
+    parser.add_argument("--passes", type=int, nargs="+", default=[2], help="refine with each number of passes")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("only", nargs="*", default=[], help="unseen sequences by name")
     args = parser.parse_args(argv)
@@ -84,28 +88,27 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'tuning set' if args.tuning else 'test set' if args.test else 'unseen family'}, seeds {args.seeds}, "
           f"{machine()}\n")
     with tempfile.TemporaryDirectory(prefix="markerless-refine-") as tmp:
-        jobs = [(str(folder), ",".join(views), seed, tmp, args.double) for _, folder, views in seqs
+        jobs = [(str(folder), ",".join(views), seed, tmp, args.double, tuple(args.passes)) for _, folder, views in seqs
                 for seed in args.seeds]
         with ProcessPoolExecutor(args.workers) as pool:
             records = list(pool.map(run_one, jobs))
-    double = " twice the particles, mm |" if args.double else ""
-    print(f"| sequence | forward, mm | refined, mm |{double} forward estimate kept |\n"
-          f"|---|---|---|{'---|' * bool(double)}---|")
+    columns = ["forward"] + [f"refined{n}" for n in args.passes] + ["double"] * args.double
+    heads = ["forward"] + [f"refined, {n} pass{'es' * (n != 1)}" for n in args.passes] + \
+        ["twice the particles"] * args.double
+    print(f"| sequence | {' | '.join(h + ', mm' for h in heads)} | forward estimate kept |\n"
+          f"|---|{'---|' * len(heads)}---|")
     table = []
     for i, (name, _, _) in enumerate(seqs):
         rows = records[i * len(args.seeds):(i + 1) * len(args.seeds)]
-        mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
-        table.append(mean)
-        cell = f" {mean['double']:.1f} |" if args.double else ""
-        print(f"| {name} | {mean['forward']:.1f} | {mean['refined']:.1f} |{cell} {mean['kept']:.2f} |")
+        table.append({k: float(np.mean([r[k] for r in rows])) for k in rows[0]})
+        print(f"| {name} | {' | '.join(f'{table[-1][c]:.1f}' for c in columns)} | {table[-1]['kept']:.2f} |")
     mean = {k: float(np.mean([t[k] for t in table])) for k in table[0]}
-    cell = f" **{mean['double']:.1f}** |" if args.double else ""
-    print(f"| **mean** | **{mean['forward']:.1f}** | **{mean['refined']:.1f}** |{cell} {mean['kept']:.2f} |")
-    cell = f" {mean['double_evaluations']:.0f} |" if args.double else ""
-    print(f"| evaluations per frame | {mean['evaluations']:.0f} | "
-          f"{mean['evaluations'] + mean['refine_evaluations']:.0f} |{cell} |")
-    better = sum(r["refined"] < r["forward"] for r in records)
-    print(f"\nThe refined run is nearer than its forward run in {better} of {len(records)} runs.")
+    print(f"| **mean** | {' | '.join(f'**{mean[c]:.1f}**' for c in columns)} | {mean['kept']:.2f} |")
+    evaluations = ["evaluations"] + [f"evaluations{n}" for n in args.passes] + ["double_evaluations"] * args.double
+    print(f"| evaluations per frame | {' | '.join(f'{mean[e]:.0f}' for e in evaluations)} | |")
+    for n in args.passes:
+        better = sum(r[f"refined{n}"] < r["forward"] for r in records)
+        print(f"\n{n} pass{'es' * (n != 1)}: nearer than the forward run in {better} of {len(records)} runs.")
     return 0
 
 

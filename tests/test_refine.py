@@ -1,4 +1,4 @@
-"""markerless.refine: the backward pass fused with the forward run, on a real run and on a run that lost an arm."""
+"""markerless.refine: the passes fused with the forward run, on a real run and on a run that lost an arm."""
 
 from __future__ import annotations
 
@@ -57,15 +57,20 @@ def _whole_scores(seq: Path, run) -> np.ndarray:
     return np.array([lik(x[None], o).total[0] for x, (_, o) in zip(run.states, obs)])
 
 
-def test_every_frame_scores_at_least_as_high_as_in_the_forward_run(seq, forward, tmp_path):
+def test_every_frame_scores_at_least_as_high_as_in_the_pass_before(seq, forward, tmp_path):
+    one = load_run(refine_run(forward, tmp_path / "one", passes=1).out)
+    assert one.arrays["refined_pass"][-1] == 0  # the backward pass starts from the forward run's last frame
     out = tmp_path / "refined"
-    result = refine_run(forward, out)
+    result = refine_run(forward, out)  # two passes: backwards, then forwards
     source, refined = load_run(forward), load_run(out)
-    kept = refined.arrays["refined_from_forward"]
-    assert result.n_frames == FRAMES and result.n_from_forward == kept.sum() and kept[-1]  # the last frame is X_f
-    assert not kept.all()  # the backward pass won somewhere
+    np.testing.assert_array_equal(refined.states[-1], one.states[-1])  # the second pass ends where it starts
+    which = refined.arrays["refined_pass"]
+    kept = which == 0
+    assert (result.n_frames, result.passes, result.n_from_forward) == (FRAMES, 2, kept.sum())
+    assert (which == 1).any() and set(np.unique(which)) <= {0, 1, 2}
     np.testing.assert_array_equal(refined.states[kept], source.states[kept])
-    assert (_whole_scores(seq, refined) >= _whole_scores(seq, source) - 1e-9).all()
+    scores = [_whole_scores(seq, run) for run in (source, one, refined)]
+    assert (scores[1] >= scores[0] - 1e-9).all() and (scores[2] >= scores[1] - 1e-9).all()
     np.testing.assert_allclose(refined.joints3d, joint_positions(refined.model, refined.states))
     frames, joints = read_joints_csv(out / "joints3d.csv")
     np.testing.assert_array_equal(frames, source.frames)
@@ -75,7 +80,7 @@ def test_every_frame_scores_at_least_as_high_as_in_the_forward_run(seq, forward,
     assert np.isfinite(spread).all() and (refined.arrays["refine_n_evaluations"][~kept] > 0).all()
     doc = tomllib.loads((out / "run.toml").read_text())
     assert doc["config"] == tomllib.loads((forward / "run.toml").read_text())["config"]
-    assert doc["refine"] == {"source": str(forward.resolve()), "from_forward": int(kept.sum())}
+    assert doc["refine"] == {"source": str(forward.resolve()), "passes": 2, "from_forward": int(kept.sum())}
     assert (out / "motion.bvh").is_file() and (out / "joint_spread.csv").is_file()
     assert evaluate_run(out, seq).frames == FRAMES  # later stages read it as any run
     again = refine_run(forward, tmp_path / "again")
@@ -94,18 +99,22 @@ def test_an_arm_the_forward_run_lost_early_is_carried_back_from_the_frames_after
     np.savez(lost / "track.npz", **{**run.arrays, "states": states,
                                    "joints3d": joint_positions(run.model, states)})
     _, truth = read_joints_csv(seq / "groundtruth.csv")
-    refine_run(lost, tmp_path / "refined")
+    refine_run(lost, tmp_path / "refined", passes=1)
     refined = load_run(tmp_path / "refined")
     arm = [JI["r_elbow"], JI["r_wrist"]]
     before = np.linalg.norm(load_run(lost).joints3d[:8, arm] - truth[:8, arm], axis=-1).mean()
     after = np.linalg.norm(refined.joints3d[:8, arm] - truth[:8, arm], axis=-1).mean()
     assert after < 0.5 * before, (before, after)
-    assert (~refined.arrays["refined_from_forward"][:8]).sum() >= 6  # the backward estimate won there
+    assert (refined.arrays["refined_pass"][:8] > 0).sum() >= 6  # a pass's estimate won there
 
 
 def test_refusals_name_what_is_wrong(seq, forward, tmp_path):
     with pytest.raises(InputError, match="its own folder"):
         refine_run(forward, forward)
+    for bad in (0, 1.5, True):
+        with pytest.raises(InputError, match="1 or more") as err:
+            refine_run(forward, tmp_path / "bad", passes=bad)
+        assert err.value.field == "passes"
     out = tmp_path / "refined"
     refine_run(forward, out)
     with pytest.raises(InputError, match="--overwrite"):
@@ -127,7 +136,7 @@ def test_refusals_name_what_is_wrong(seq, forward, tmp_path):
 
 def test_cli_writes_the_refined_run(forward, tmp_path):
     out = tmp_path / "cli"
-    result = CliRunner().invoke(app, ["refine", str(forward), "--out", str(out)])
+    result = CliRunner().invoke(app, ["refine", str(forward), "--out", str(out), "--passes", "1"])
     assert result.exit_code == 0, result.output
-    assert "the forward estimate kept in" in " ".join(result.output.split())
+    assert "1 pass, the forward run's estimate kept in" in " ".join(result.output.split())
     assert load_run(out).n_frames == FRAMES

@@ -516,16 +516,19 @@ def refine(
     dest: Path = typer.Option(..., "--out", help="Folder for the refined run (same files as OUT).", file_okay=False),
     sequence: Path | None = typer.Option(None, "--sequence", help="The run's sequence folder, if it has moved.",
                                          file_okay=False),
+    passes: int = typer.Option(2, "--passes", help="Passes: backwards, then forwards, in turn (2: chosen on the "
+                                                   "tuning set; each costs the filter's time)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace a run already in --out."),
 ) -> None:
-    """Take a run's filter backwards over its frames, each frame the likelier of the two estimates, into a new
-    run folder (offline; twice the filter's time)."""
+    """Take a run's filter backwards (then forwards, in turn) over its frames, each frame the likelier estimate,
+    into a new run folder (offline)."""
     from markerless.refine import refine_run
 
     with user_errors():
-        result = refine_run(out, dest, sequence=sequence, overwrite=overwrite)
-    console.print(f"wrote [bold]{escape(str(result.out))}[/]: {result.n_frames} frames, the forward estimate kept "
-                  f"in {result.n_from_forward}", highlight=False)
+        result = refine_run(out, dest, sequence=sequence, passes=passes, overwrite=overwrite)
+    console.print(f"wrote [bold]{escape(str(result.out))}[/]: {result.n_frames} frames, {result.passes} "
+                  f"pass{'es' * (result.passes != 1)}, the forward run's estimate kept in {result.n_from_forward}",
+                  highlight=False)
 
 
 def _synth_cached(out: Path, motion: Path | None, frames: int, cameras: int, seed: int) -> Path:

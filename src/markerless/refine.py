@@ -11,22 +11,24 @@ of Dong & DeSouza against the frame's whole foreground:
     X(t)   = argmax ℓ(x | frame t) over x ∈ {X_b(t), X_f(t)}             (the fusion)
 
 where X_f(t) is the forward run's estimate and X(T) = X_f(T) at the last frame. Where the
-forward estimate wins, the backward filter starts again from it (:func:`fuse_backward`).
+forward estimate wins, the backward filter starts again from it (:func:`fuse_pass`).
 So every frame scores at least as high as in the forward run, and a limb the forward
-run found late is carried back through the frames where it had lost it.
+run found late is carried back through the frames where it had lost it. A second pass
+goes forwards again over X in the same way, and so on, in turn (:data:`PASSES`).
 
-On the tuning set this lowered the mean 3D error in every one of 9 runs (46.7 → 42.6
-mm), where the forward filter with twice the particles, the same evaluations, did not
-(47.1 mm; docs/tuning.md, "A backward pass, fused with the forward run"). It doubles the
-filter's cost, so it is a step of its own, like ``markerless smooth``, and the raw run
-is kept.
+On the tuning set one pass lowered the mean 3D error in every one of 9 runs (46.7 →
+42.1 mm), where the forward filter with twice the particles, the same evaluations, did
+not (47.1 mm); a second pass took it to 40.7 (docs/tuning.md, "A backward pass, fused
+with the forward run"). Each pass costs the filter's time again, so this is a step of its
+own, like ``markerless smooth``, and the forward run is kept.
 
 The refined run is a run folder of the same layout (DESIGN.md §5): ``joints3d.csv``,
 ``angles.csv``, ``joint_spread.csv``, ``track.npz`` (every array of the source, with
 ``states``, ``joints3d``, ``log_likelihood`` and the spread those of the refined
-estimates, plus ``refined_from_forward (F,)``, the frames where the forward estimate was
-kept, and ``refine_n_evaluations (F,)``, the backward pass's likelihood evaluations beside
-the forward run's ``n_evaluations``), ``run.toml`` (the source's, plus a ``[refine]`` table) and ``motion.bvh``.
+estimates, plus ``refined_pass (F,)``, the pass each estimate comes from, 0 for the
+forward run, and ``refine_n_evaluations (F,)``, the passes' likelihood evaluations beside
+the forward run's ``n_evaluations``), ``run.toml`` (the source's, plus a ``[refine]``
+table) and ``motion.bvh``.
 """
 
 from __future__ import annotations
@@ -54,84 +56,89 @@ from markerless.observe import Observation, iter_observations
 from markerless.scene import near_model, read_plates
 from markerless.track import angles_row, keypoint_reader
 
-__all__ = ["BLOCK_FRAMES", "REFINE_STREAM", "Backward", "RefineResult", "fuse_backward", "refine_run"]
+__all__ = ["BLOCK_FRAMES", "PASSES", "REFINE_STREAM", "Pass", "RefineResult", "fuse_pass", "refine_run"]
 
 REFINE_STREAM = 5
-"""The run's seed and this number seed the backward pass's generator."""
+"""The run's seed, this number and the pass's number seed each pass's generator."""
+
+PASSES = 2
+"""Refining passes, backwards then forwards again (chosen on the tuning set: docs/tuning.md)."""
 
 BLOCK_FRAMES = 25
 """Frames read forwards at a time and tracked backwards: a video is decoded forwards."""
 
 
 @dataclass(frozen=True)
-class Backward:
-    """The backward pass over F frames (:func:`fuse_backward`)."""
+class Pass:
+    """One refining pass over F frames, in the pass's order (:func:`fuse_pass`)."""
 
     states: NDArray[np.float64]  # (F, D) X(t)
-    from_forward: NDArray[np.bool_]  # (F,) where X_f(t) won
-    log_likelihood: NDArray[np.float64]  # (F,) each backward step's estimate as the filter scored it; NaN where X_f won
-    spread: NDArray[np.float64]  # (F, J) mm, each backward step's joint spread (eq. 4); NaN where X_f won
-    n_evaluations: NDArray[np.int64]  # (F,) the backward pass's likelihood evaluations
+    kept: NDArray[np.bool_]  # (F,) where the previous estimate won
+    log_likelihood: NDArray[np.float64]  # (F,) each step's estimate as the filter scored it; NaN where kept
+    spread: NDArray[np.float64]  # (F, J) mm, each step's joint spread (eq. 4); NaN where kept
+    n_evaluations: NDArray[np.int64]  # (F,) the pass's likelihood evaluations
 
 
 @dataclass(frozen=True)
 class RefineResult:
-    """What :func:`refine_run` wrote: the folder, the frames, and in how many the forward estimate was kept."""
+    """What :func:`refine_run` wrote: the folder, the frames, the passes, and in how many frames the forward
+    run's estimate was kept."""
 
     out: Path
     n_frames: int
+    passes: int
     n_from_forward: int
 
 
-def fuse_backward(forward: NDArray[np.float64], observations: Iterable[Observation], flt: Filter,
-                  step_score: Callable[[int, Observation, NDArray[np.float64]], FrameScore],
-                  whole_score: Callable[[Observation, NDArray[np.float64]], NDArray[np.float64]],
-                  rng: np.random.Generator, spread: Callable[[object, Observation], NDArray[np.float64]]
-                  ) -> Backward:
-    """The backward pass of the module docstring over one run.
+def fuse_pass(previous: NDArray[np.float64], observations: Iterable[Observation], flt: Filter,
+              step_score: Callable[[int, Observation, NDArray[np.float64]], FrameScore],
+              whole_score: Callable[[Observation, NDArray[np.float64]], NDArray[np.float64]],
+              rng: np.random.Generator, spread: Callable[[object, Observation], NDArray[np.float64]]) -> Pass:
+    """One pass of the module docstring, over F frames in the pass's order (backwards: the last frame first).
 
     Parameters
     ----------
-    forward : (F, D)
-        The forward run's estimates X_f, frame by frame.
+    previous : (F, D)
+        The estimates of the pass before (the forward run's, for the first), in the pass's order.
     observations:
-        The F frames' observations, the last frame first.
+        The F frames' observations, in the pass's order.
     flt:
-        The run's filter (its settings, body and δ), not yet initialised.
+        The run's filter (its settings, body and δ); (re)initialised here.
     step_score:
-        ``(t, obs, previous (D,)) -> FrameScore``: what the filter scores row t's frame with,
-        given the estimate of the frame after it (the run's foreground near the body, its keypoints).
+        ``(i, obs, x (D,)) -> FrameScore``: what the filter scores the pass's i-th frame with,
+        given the estimate x of the frame before it in the pass (the run's foreground near the
+        body, its keypoints).
     whole_score:
         ``(obs, states (2, D)) -> (2,)``: the log-likelihood of the two candidates against the
         frame's whole foreground.
     rng:
-        The backward pass's generator.
+        The pass's generator.
     spread:
-        ``(step, obs) -> (J,)``: a backward step's joint spread (eq. 4 of :mod:`markerless.confidence`).
+        ``(step, obs) -> (J,)``: a step's joint spread (eq. 4 of :mod:`markerless.confidence`).
 
     Returns
     -------
-    Backward
+    Pass
     """
-    F, D = forward.shape
-    states, from_forward = np.empty((F, D)), np.ones(F, dtype=bool)
+    F, D = previous.shape
+    states, kept = np.empty((F, D)), np.ones(F, dtype=bool)
     log_likelihood, spreads = np.full(F, np.nan), np.full((F, len(JOINT_NAMES)), np.nan)
     evaluations = np.zeros(F, dtype=np.int64)
-    x = forward[F - 1]
+    x = previous[0]  # the pass's first frame is the last of the pass before: nothing to fuse there
     flt.initialise(x, rng)
-    for t, obs in zip(range(F - 1, -1, -1), observations):
-        if t < F - 1:
-            step = flt.step(step_score(t, obs, x))
-            mine, theirs = whole_score(obs, np.stack([step.estimate, forward[t]]))
-            evaluations[t] = step.n_evaluations + 2
+    for i, obs in enumerate(observations):
+        if i > 0:
+            step = flt.step(step_score(i, obs, x))
+            mine, theirs = whole_score(obs, np.stack([step.estimate, previous[i]]))
+            evaluations[i] = step.n_evaluations + 2
             if mine >= theirs:
-                x, from_forward[t] = step.estimate, False
-                log_likelihood[t], spreads[t] = step.log_likelihood, spread(step, obs)
+                x, kept[i] = step.estimate, False
+                log_likelihood[i], spreads[i] = step.log_likelihood, spread(step, obs)
             else:
-                x = forward[t]
-                flt.initialise(x, rng)  # the filter starts again from the forward estimate
-        states[t] = x
-    return Backward(states, from_forward, log_likelihood, spreads, evaluations)
+                x = previous[i]
+                flt.initialise(x, rng)  # the filter starts again from the previous estimate
+        states[i] = x
+    return Pass(states, kept, log_likelihood, spreads, evaluations)
 
 
 def _backwards(sequence, config: TrackConfig, views: list[str], frames: NDArray[np.int64], plates):
@@ -146,9 +153,9 @@ def _backwards(sequence, config: TrackConfig, views: list[str], frames: NDArray[
         stop = start
 
 
-def refine_run(src: str | Path, out: str | Path, sequence: str | Path | None = None,
+def refine_run(src: str | Path, out: str | Path, sequence: str | Path | None = None, passes: int = PASSES,
                overwrite: bool = False) -> RefineResult:
-    """Write the run in ``src``, refined by a backward pass (module docstring), as a run folder ``out``.
+    """Write the run in ``src``, refined by ``passes`` passes (module docstring), as a run folder ``out``.
 
     ``sequence``: the run's sequence folder, if not where ``run.toml`` says.
 
@@ -160,6 +167,8 @@ def refine_run(src: str | Path, out: str | Path, sequence: str | Path | None = N
         the sequence cannot be found.
     """
     src, out = Path(src), Path(out)
+    if isinstance(passes, bool) or not isinstance(passes, int) or passes < 1:
+        raise InputError(f"must be a whole number of 1 or more, got {passes!r}", field="passes")
     if out.resolve() == src.resolve():
         raise InputError("the refined run needs its own folder: the forward run is kept", path=out, field="--out")
     if not overwrite and run_files(out):
@@ -194,12 +203,26 @@ def refine_run(src: str | Path, out: str | Path, sequence: str | Path | None = N
         off = off_silhouette(rig, obs.masks, joint_positions(model, step.estimate[None])[0])
         return frame_spread(model, step.estimate, *flt.scored(step), *flt.scored_parts(step), off)
 
-    back = fuse_backward(run.states, _backwards(seq, config, views, run.frames, read_plates(src)), flt, step_score,
-                         lambda obs, x: likelihood(x, obs).total, np.random.default_rng([config.seed, REFINE_STREAM]),
+    states = run.states
+    source = np.zeros(run.n_frames, dtype=np.int64)  # (F,) the pass each estimate comes from; 0: the forward run
+    log_likelihood = run.log_likelihood.copy()
+    frame_spreads = np.asarray(run.arrays["joint_spread_frame_mm"], dtype=np.float64).copy()
+    evaluations = np.zeros(run.n_frames, dtype=np.int64)
+    plates = read_plates(src)
+    for k in range(1, passes + 1):
+        backward = k % 2 == 1
+        order = np.arange(run.n_frames)[::-1] if backward else np.arange(run.n_frames)  # (F,) rows, in pass order
+        obs = (_backwards(seq, config, views, run.frames, plates) if backward else
+               (o for _, o in iter_observations(seq, config.observe_params, views, int(run.frames[0]),
+                                                int(run.frames[-1]) + 1, plates)))
+        done = fuse_pass(states[order], obs, flt, lambda i, o, x: step_score(int(order[i]), o, x),
+                         lambda o, x: likelihood(x, o).total, np.random.default_rng([config.seed, REFINE_STREAM, k]),
                          spread)
-    states, from_forward = back.states, back.from_forward
-    log_likelihood = np.where(from_forward, run.log_likelihood, back.log_likelihood)
-    frame_spreads = np.where(from_forward[:, None], run.arrays["joint_spread_frame_mm"], back.spread)
+        states = done.states[::-1] if backward else done.states
+        rows = order[~done.kept]  # the frames this pass's estimate won
+        source[rows], log_likelihood[rows] = k, done.log_likelihood[~done.kept]
+        frame_spreads[rows] = done.spread[~done.kept]
+        evaluations[order] += done.n_evaluations
     joints = joint_positions(model, states)  # (F, J, 3)
 
     out.mkdir(parents=True, exist_ok=True)
@@ -214,13 +237,13 @@ def refine_run(src: str | Path, out: str | Path, sequence: str | Path | None = N
             scsv.write_row([f, *np.round(s, 3).tolist()])
     arrays = {**run.arrays, "states": states, "joints3d": joints, "log_likelihood": log_likelihood,
               "joint_spread_frame_mm": frame_spreads, "joint_spread_mm": reported,
-              "refined_from_forward": from_forward, "refine_n_evaluations": back.n_evaluations}
+              "refined_pass": source, "refine_n_evaluations": evaluations}
     np.savez(out / "track.npz", **arrays)
     text = (src / "run.toml").read_text(encoding="utf-8")
     (out / "run.toml").write_text(
-        text.rstrip("\n") + "\n\n# `markerless refine`: the run in `source`, taken backwards and fused with its own "
-        "estimates\n# (markerless.refine).\n"
-        f"[refine]\nsource = {toml_string(str(src.resolve()))}\nfrom_forward = {int(from_forward.sum())}\n",
-        encoding="utf-8")
+        text.rstrip("\n") + "\n\n# `markerless refine`: the run in `source`, taken backwards (then forwards, in "
+        "turn) and fused\n# with its own estimates (markerless.refine).\n"
+        f"[refine]\nsource = {toml_string(str(src.resolve()))}\npasses = {passes}\n"
+        f"from_forward = {int((source == 0).sum())}\n", encoding="utf-8")
     write_model_bvh(out / "motion.bvh", model, states, run_fps(run, src, None, default=seq.fps)[0])
-    return RefineResult(out, run.n_frames, int(from_forward.sum()))
+    return RefineResult(out, run.n_frames, passes, int((source == 0).sum()))
