@@ -47,7 +47,7 @@ from markerless.errors import InputError
 from markerless.export import run_fps, write_model_bvh
 from markerless.filters.base import Filter
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter
-from markerless.io.run import clear_run, load_run, run_files
+from markerless.io.run import check_derived_folder, clear_run, load_run
 from markerless.io.sequence import open_sequence
 from markerless.io.toml_text import toml_string
 from markerless.joints import JOINT_NAMES
@@ -62,7 +62,8 @@ REFINE_STREAM = 5
 """The run's seed, this number and the pass's number seed each pass's generator."""
 
 PASSES = 2
-"""Refining passes, backwards then forwards again (chosen on the tuning set: docs/tuning.md)."""
+"""Refining passes by default, backwards then forwards again: each gains about 1 mm on the tuning set for
+the filter's time again, and 2 is a choice of cost (docs/tuning.md, "A backward pass, fused with the forward run")."""
 
 BLOCK_FRAMES = 25
 """Frames read forwards at a time and tracked backwards: a video is decoded forwards."""
@@ -126,10 +127,11 @@ def fuse_pass(previous: NDArray[np.float64], observations: Iterable[Observation]
     evaluations = np.zeros(F, dtype=np.int64)
     x = previous[0]  # the pass's first frame is the last of the pass before: nothing to fuse there
     flt.initialise(x, rng)
+    seen = 0
     for i, obs in enumerate(observations):
         if i > 0:
             step = flt.step(step_score(i, obs, x))
-            mine, theirs = whole_score(obs, np.stack([step.estimate, previous[i]]))
+            mine, theirs = whole_score(obs, np.stack([step.estimate, previous[i]]))  # eq. (3), the fusion
             evaluations[i] = step.n_evaluations + 2
             if mine >= theirs:
                 x, kept[i] = step.estimate, False
@@ -138,6 +140,9 @@ def fuse_pass(previous: NDArray[np.float64], observations: Iterable[Observation]
                 x = previous[i]
                 flt.initialise(x, rng)  # the filter starts again from the previous estimate
         states[i] = x
+        seen = i + 1
+    if seen != F:
+        raise ValueError(f"observations of {seen} frames for a pass over {F}")
     return Pass(states, kept, log_likelihood, spreads, evaluations)
 
 
@@ -169,11 +174,7 @@ def refine_run(src: str | Path, out: str | Path, sequence: str | Path | None = N
     src, out = Path(src), Path(out)
     if isinstance(passes, bool) or not isinstance(passes, int) or passes < 1:
         raise InputError(f"must be a whole number of 1 or more, got {passes!r}", field="passes")
-    if out.resolve() == src.resolve():
-        raise InputError("the refined run needs its own folder: the forward run is kept", path=out, field="--out")
-    if not overwrite and run_files(out):
-        raise InputError(f"already holds a run ({', '.join(run_files(out))}); pass --overwrite to replace it",
-                         path=out, field="--out")
+    check_derived_folder(src, out, overwrite, "refined")
     run = load_run(src)
     for done in ("smoothing", "refine"):
         if done in run.settings:

@@ -54,7 +54,7 @@ from markerless.body import joint_positions
 from markerless.errors import InputError
 from markerless.export import run_fps, write_model_bvh
 from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter
-from markerless.io.run import clear_run, load_run, run_files
+from markerless.io.run import check_derived_folder, clear_run, load_run
 from markerless.io.toml_text import toml_float, toml_string
 from markerless.track import angles_row
 
@@ -173,11 +173,7 @@ def smooth_run(
         is not a complete run, its frames are not consecutive, or the rate is unknown.
     """
     src, out = Path(src), Path(out)
-    if out.resolve() == src.resolve():
-        raise InputError("the smoothed run needs its own folder: the raw run is kept", path=out, field="--out")
-    if not overwrite and run_files(out):
-        raise InputError(f"already holds a run ({', '.join(run_files(out))}); pass --overwrite to replace it",
-                         path=out, field="--out")
+    check_derived_folder(src, out, overwrite, "smoothed")
     run = load_run(src)
     if "smoothing" in run.settings:
         raise InputError("this run was smoothed already; smooth the raw run instead", path=src / "run.toml",

@@ -112,6 +112,17 @@ def run_files(out_dir: str | Path) -> list[str]:
     return [name for name in RUN_FILES if (Path(out_dir) / name).exists()]
 
 
+def check_derived_folder(src: Path, out: Path, overwrite: bool, what: str) -> None:
+    """Refuse ``out`` as the folder of a run made from the run in ``src`` (``what``: "smoothed", "refined"):
+    ``src`` itself, whose run is kept, or a folder that holds a run, unless ``overwrite``."""
+    if Path(out).resolve() == Path(src).resolve():
+        raise InputError(f"the {what} run needs its own folder: the run it is made from is kept", path=out,
+                         field="--out")
+    if not overwrite and run_files(out):
+        raise InputError(f"already holds a run ({', '.join(run_files(out))}); pass --overwrite to replace it",
+                         path=out, field="--out")
+
+
 def clear_run(out_dir: str | Path, names: tuple[str, ...] = RUN_FILES) -> None:
     """Remove ``names`` (files or folders, default :data:`RUN_FILES`) from a run folder, and nothing else."""
     for name in names:
