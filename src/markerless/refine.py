@@ -42,11 +42,10 @@ from numpy.typing import NDArray
 
 from markerless.body import joint_positions
 from markerless.config import TrackConfig, make_filter
-from markerless.confidence import frame_spread, off_silhouette, smooth_spread
+from markerless.confidence import smooth_spread
 from markerless.errors import InputError
-from markerless.export import run_fps, write_model_bvh
+from markerless.export import run_fps
 from markerless.filters.base import Filter
-from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter
 from markerless.io.run import check_derived_folder, clear_run, load_run
 from markerless.io.sequence import open_sequence
 from markerless.io.toml_text import toml_string
@@ -54,7 +53,7 @@ from markerless.joints import JOINT_NAMES
 from markerless.likelihood import FrameScore, make_likelihood
 from markerless.observe import Observation, iter_observations
 from markerless.scene import near_model, read_plates
-from markerless.track import angles_row, keypoint_reader
+from markerless.track import keypoint_reader, step_spread, write_motion, write_spread_csv
 
 __all__ = ["BLOCK_FRAMES", "PASSES", "REFINE_STREAM", "Pass", "RefineResult", "fuse_pass", "refine_run"]
 
@@ -200,10 +199,6 @@ def refine_run(src: str | Path, out: str | Path, sequence: str | Path | None = N
             obs.keypoints = read_keypoints(int(run.frames[t]), joint_positions(model, previous[None])[0])
         return FrameScore(likelihood, obs)
 
-    def spread(step, obs: Observation) -> np.ndarray:
-        off = off_silhouette(rig, obs.masks, joint_positions(model, step.estimate[None])[0])
-        return frame_spread(model, step.estimate, *flt.scored(step), *flt.scored_parts(step), off)
-
     states = run.states
     source = np.zeros(run.n_frames, dtype=np.int64)  # (F,) the pass each estimate comes from; 0: the forward run
     log_likelihood = run.log_likelihood.copy()
@@ -218,24 +213,18 @@ def refine_run(src: str | Path, out: str | Path, sequence: str | Path | None = N
                                                 int(run.frames[-1]) + 1, plates)))
         done = fuse_pass(states[order], obs, flt, lambda i, o, x: step_score(int(order[i]), o, x),
                          lambda o, x: likelihood(x, o).total, np.random.default_rng([config.seed, REFINE_STREAM, k]),
-                         spread)
+                         lambda step, o: step_spread(model, rig, step, o.masks, flt.scored, flt.scored_parts))
         states = done.states[::-1] if backward else done.states
         rows = order[~done.kept]  # the frames this pass's estimate won
         source[rows], log_likelihood[rows] = k, done.log_likelihood[~done.kept]
         frame_spreads[rows] = done.spread[~done.kept]
         evaluations[order] += done.n_evaluations
-    joints = joint_positions(model, states)  # (F, J, 3)
 
     out.mkdir(parents=True, exist_ok=True)
     clear_run(out)  # a previous run's files (metrics, report, overlays) no longer apply
+    joints = write_motion(out, model, run.frames, states, run_fps(run, src, None, default=seq.fps)[0])
     reported = smooth_spread(frame_spreads)
-    with JointsCsvWriter(out / "joints3d.csv") as jcsv, \
-            CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names]) as acsv, \
-            CsvRowWriter(out / "joint_spread.csv", ["frame", *JOINT_NAMES], allow_nonfinite=True) as scsv:
-        for f, state, joint, s in zip(run.frames.tolist(), states, joints, reported):
-            jcsv.write(f, joint)
-            acsv.write_row(angles_row(model, f, state))
-            scsv.write_row([f, *np.round(s, 3).tolist()])
+    write_spread_csv(out / "joint_spread.csv", run.frames, reported)
     arrays = {**run.arrays, "states": states, "joints3d": joints, "log_likelihood": log_likelihood,
               "joint_spread_frame_mm": frame_spreads, "joint_spread_mm": reported,
               "refined_pass": source, "refine_n_evaluations": evaluations}
@@ -246,5 +235,4 @@ def refine_run(src: str | Path, out: str | Path, sequence: str | Path | None = N
         "turn) and fused\n# with its own estimates (markerless.refine).\n"
         f"[refine]\nsource = {toml_string(str(src.resolve()))}\npasses = {passes}\n"
         f"from_forward = {int((source == 0).sum())}\n", encoding="utf-8")
-    write_model_bvh(out / "motion.bvh", model, states, run_fps(run, src, None, default=seq.fps)[0])
     return RefineResult(out, run.n_frames, passes, int((source == 0).sum()))

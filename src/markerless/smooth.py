@@ -50,13 +50,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import butter, sosfiltfilt
 
-from markerless.body import joint_positions
 from markerless.errors import InputError
-from markerless.export import run_fps, write_model_bvh
-from markerless.io.joints_csv import CsvRowWriter, JointsCsvWriter
+from markerless.export import run_fps
 from markerless.io.run import check_derived_folder, clear_run, load_run
 from markerless.io.toml_text import toml_float, toml_string
-from markerless.track import angles_row
+from markerless.track import write_motion
 
 __all__ = ["DEFAULT_CUTOFF_HZ", "SmoothResult", "lowpass_states", "min_frames", "smooth_run"]
 
@@ -187,20 +185,14 @@ def smooth_run(
     model = run.model
     states = lowpass_states(run.states, rate, cutoff_hz, is_rotation=model.is_rotation,
                             lower=model.lower, upper=model.upper, order=order)
-    joints = joint_positions(model, states)  # (F, J, 3)
 
     out.mkdir(parents=True, exist_ok=True)
     clear_run(out)  # a previous run's files (metrics, report, overlays) no longer apply
-    with JointsCsvWriter(out / "joints3d.csv") as jcsv, \
-            CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names]) as acsv:
-        for f, state, joint in zip(run.frames.tolist(), states, joints):
-            jcsv.write(f, joint)
-            acsv.write_row(angles_row(model, f, state))
+    joints = write_motion(out, model, run.frames, states, rate)  # (F, J, 3)
     arrays = {**run.arrays, "states": states, "joints3d": joints, "fps": np.array(rate),
               "smoothing_cutoff_hz": np.array(float(cutoff_hz)), "smoothing_order": np.array(order)}
     np.savez(out / "track.npz", **arrays)
     (out / "run.toml").write_text(toml, encoding="utf-8")
-    write_model_bvh(out / "motion.bvh", model, states, rate)
     return SmoothResult(out, run.n_frames, rate, float(cutoff_hz), source)
 
 

@@ -295,6 +295,29 @@ def angles_row(model: BodyModel, frame: int, state: np.ndarray) -> list:
     return [frame, *values.tolist()]
 
 
+def step_spread(model: BodyModel, rig, step, masks: np.ndarray, scored: Callable, scored_parts: Callable
+                ) -> np.ndarray:
+    """``(J,)`` mm: a filter step's joint spread (eq. 4 of :mod:`markerless.confidence`), from the states
+    ``scored(step)`` and ``scored_parts(step)`` return (``Filter.scored``, ``Filter.scored_parts``) and the
+    estimate's joints against the frame's masks ``(V, H, W)``."""
+    off = off_silhouette(rig, masks, joint_positions(model, step.estimate[None])[0])
+    return frame_spread(model, step.estimate, *scored(step), *scored_parts(step), off)
+
+
+def write_motion(out: Path, model: BodyModel, frames: np.ndarray, states: np.ndarray, fps: float) -> np.ndarray:
+    """A run folder's ``joints3d.csv``, ``angles.csv`` and ``motion.bvh`` of the states ``(F, D)`` of
+    ``frames (F,)``, at once (what ``smooth`` and ``refine`` write; ``track`` writes them frame by frame).
+    Returns the joints ``(F, J, 3)``."""
+    joints = joint_positions(model, states)
+    with JointsCsvWriter(out / "joints3d.csv") as jcsv, \
+            CsvRowWriter(out / "angles.csv", ["frame", *model.dof_names]) as acsv:
+        for f, state, joint in zip(np.asarray(frames).tolist(), states, joints):
+            jcsv.write(f, joint)
+            acsv.write_row(angles_row(model, f, state))
+    write_model_bvh(out / "motion.bvh", model, states, fps)
+    return joints
+
+
 class _Recorder:
     """The per-frame results of a run so far, as lists that become ``track.npz`` arrays.
 
@@ -317,18 +340,12 @@ class _Recorder:
     def __len__(self) -> int:
         return len(self.lists["frames"])
 
-    def spread(self, step, masks: np.ndarray) -> np.ndarray:
-        """``(J,)`` mm: the step's joint spread, from the states ``scored(step)`` and
-        ``scored_parts(step)`` return and the estimate's joints against the masks ``(V, H, W)``."""
-        off = off_silhouette(self.rig, masks, joint_positions(self.model, step.estimate[None])[0])
-        return frame_spread(self.model, step.estimate, *self.scored(step), *self.scored_parts(step), off)
-
     def append(self, f: int, step, masks: np.ndarray, seconds: float, empty_views: int, damaged: np.ndarray,
                track: tuple[float, bool, bool]) -> None:
         """One frame: its step, masks (V, H, W), filter time, empty views, damaged images (V,) and
         (joints off the silhouettes, lost, recovered) of :class:`_Recovery`."""
         values = (f, step.estimate, step.log_likelihood, step.n_evaluations, seconds, empty_views, damaged,
-                  self.spread(step, masks), *track)
+                  step_spread(self.model, self.rig, step, masks, self.scored, self.scored_parts), *track)
         for key, value in zip(self.KEYS, values):
             self.lists[key].append(value)
         for k, v in step.diagnostics.items():
@@ -430,12 +447,13 @@ CHECKPOINT = "checkpoint"
 """The folder ``track --resume`` continues from; removed when a run completes."""
 
 
-def _write_spread_csv(path: Path, result: TrackResult) -> None:
-    """``joint_spread.csv``: the run's joint spread (eq. 5 of :mod:`markerless.confidence`), frame by frame,
-    written beside ``path`` (its name ending in ``.tmp``, as :func:`_savez_atomic`'s) and moved over it."""
+def write_spread_csv(path: Path, frames: np.ndarray, spread: np.ndarray) -> None:
+    """``joint_spread.csv``: a run's joint spread ``(F, J)`` mm (eq. 5 of :mod:`markerless.confidence`) of
+    ``frames (F,)``, written beside ``path`` (its name ending in ``.tmp``, as :func:`_savez_atomic`'s) and
+    moved over it."""
     tmp = path.with_name(path.name + ".tmp")
     with CsvRowWriter(tmp, ["frame", *JOINT_NAMES], allow_nonfinite=True) as out:
-        for f, row in zip(result.frames, result.joint_spread_mm):
+        for f, row in zip(frames, spread):
             out.write_row([int(f), *np.round(row, 3).tolist()])
     os.replace(tmp, path)
 
@@ -639,7 +657,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
             if progress is not None:
                 progress(f, stop, 1.0 / max(dt, 1e-9), step.log_likelihood)
     result = recorder.result()
-    _write_spread_csv(out / "joint_spread.csv", result)  # eq. (5) over the whole run, in place of each frame's own
+    write_spread_csv(out / "joint_spread.csv", result.frames, result.joint_spread_mm)  # eq. (5), in place of eq. (4)
     _savez_atomic(out / "track.npz", {**recorder.arrays(), **extra})
     shutil.rmtree(out / CHECKPOINT, ignore_errors=True)
     if len(result.frames):
