@@ -1,14 +1,14 @@
 """Tracking speed: filter time per frame, and end-to-end frames per second.
 
     python benchmarks/bench_tracking.py [--frames 60] [--record] [--profile]
-    python benchmarks/bench_tracking.py --only "hpf 300+500 (default" --busy [--threads 1]
+    python benchmarks/bench_tracking.py --only "hpf 200+450 (default" --busy [--threads 1]
 
 Renders (once, into a temporary folder) a 4-camera 640×480 sequence of the built-in
 walk with masks, then
 
 1. times ``step`` of each filter alone on the sequence's observations
-   (hierarchical 300 + 500 with the default settings, the paper's rules and the
-   tree aggregation, Condensation 800 and 1800, APF 5 × 160), median and spread
+   (hierarchical 200 + 450 with the default settings, 300 + 500 with the paper's rules
+   and with the tree aggregation, Condensation 800 and 1800, APF 5 × 160), median and spread
    over frames;
 2. times ``markerless track`` end to end (read masks, edge maps, filter,
    writing results) on the same folder;
@@ -53,11 +53,12 @@ from markerless.synth.sequence import SynthSettings, synthesize
 from markerless.threads import ThreadGovernor
 from markerless.track import TrackConfig, track_sequence
 
-PAPER = dict(aggregation="paper", explore=0.0, limb_search=0.0, feedback=False, fine_rounds=1, fine_scale=1.0, A=0.2)  # Algorithm 1
+PAPER = dict(coarse=300, fine=500, aggregation="paper", explore=0.0, limb_search=0.0, descent_rounds=0, feedback=False,
+             fine_rounds=1, fine_scale=1.0, A=0.2)  # Algorithm 1, with the paper's N and M
 FILTERS = {
-    "hpf 300+500 (default: greedy, 3 fine rounds, feedback)": TrackConfig(),
-    "hpf 300+500 default, edge-region": TrackConfig(likelihood="edge-region"),
-    "hpf 300+500 default, no limb search": TrackConfig(limb_search=0.0),
+    "hpf 200+450 (default: greedy, 3 fine rounds, compass search, feedback)": TrackConfig(),
+    "hpf 200+450 default, edge-region": TrackConfig(likelihood="edge-region"),
+    "hpf 200+450 default, no limb search": TrackConfig(limb_search=0.0),
     "hpf 300+500 paper": TrackConfig(**PAPER),
     "hpf 300+500 paper, edge-region": TrackConfig(likelihood="edge-region", **PAPER),
     "hpf 300+500 tree": TrackConfig(**{**PAPER, "aggregation": "tree"}),

@@ -28,7 +28,7 @@ from markerless.filters import (
 from markerless.filters.annealing import survival_rate
 from markerless.body import joint_positions, part_poses
 from markerless.body.kinematics import segment_endpoints
-from markerless.filters.hpf import aggregate_paper, aggregation_depths, limb_masks, part_depths
+from markerless.filters.hpf import aggregate_paper, aggregation_depths, compass_search, limb_masks, part_depths
 from markerless.joints import JOINT_NAMES
 
 
@@ -367,6 +367,48 @@ def test_greedy_aggregation_never_scores_below_its_start_and_reports_its_own_lik
         for k in np.flatnonzero(chosen >= 0):  # a part that took a fine particle's DOFs has exactly them
             dofs = np.asarray(TOY.part_of_dof) == k
             np.testing.assert_array_equal(res.estimate[dofs], y[chosen[k], dofs])
+
+
+def test_compass_search_climbs_one_degree_of_freedom_at_a_time_and_counts_its_evaluations():
+    # coupled degrees of freedom (a ridge along x1 = −x2) around the target
+    target, lower, upper = np.array([3.0, -2.0, 0.5]), np.full(3, -10.0), np.full(3, 10.0)
+    calls = []
+
+    def score(X):
+        calls.append(len(X))
+        d = X - target
+        return -0.5 * (d[:, 0] ** 2 + 2.0 * (d[:, 1] + d[:, 2]) ** 2 + d[:, 2] ** 2)
+
+    x0 = np.zeros(3)
+    l0 = float(score(x0[None])[0])
+    calls.clear()
+    x, lx, n = compass_search(score, x0, l0, np.ones(3), lower, upper, rounds=40)
+    assert n == sum(calls) and all(c in (1, 6) for c in calls)  # 2D per round, and 1 for the moves together
+    assert lx == pytest.approx(float(score(x[None])[0]), abs=1e-12) and lx > l0
+    np.testing.assert_allclose(x, target, atol=0.05)
+    # at a maximum nothing improves: the steps only halve and the state stays
+    x2, l2, _ = compass_search(score, target.copy(), float(score(target[None])[0]), np.ones(3), lower, upper, 3)
+    np.testing.assert_array_equal(x2, target)
+    # clipped to the limits
+    x3, _, _ = compass_search(score, x0, l0, np.ones(3), lower, np.array([1.0, 10.0, 10.0]), rounds=40)
+    assert x3[0] == pytest.approx(1.0)
+
+
+def test_hpf_compass_search_never_lowers_the_estimate_and_is_counted():
+    for seed in range(3):
+        runs = {}
+        for rounds in (0, 3):
+            flt = make("hpf", TOY, TOY_DELTA, n_coarse=40, n_fine=50, aggregation="greedy", descent_rounds=rounds)
+            flt.initialise(toy_x0(), np.random.default_rng(seed))
+            rec = Recorder(chain_score(TOY, toy_x0() + 3 * TOY_DELTA, 2 * TOY_DELTA))
+            runs[rounds] = res = flt.step(rec)
+            assert res.n_evaluations == sum(len(c) for c in rec.calls)
+            assert res.log_likelihood == pytest.approx(float(rec.score(res.estimate[None]).total[0]), abs=1e-12)
+        before, after = runs[0], runs[3]
+        gain = float(after.diagnostics["descent_gain"])
+        assert gain >= 0 and float(before.diagnostics["descent_gain"]) == 0
+        assert after.log_likelihood == pytest.approx(before.log_likelihood + gain, abs=1e-12)  # the same draws first
+        assert before.n_evaluations < after.n_evaluations <= before.n_evaluations + 3 * (2 * TOY.D + 1)
 
 
 def test_greedy_equals_paper_for_independent_parts():

@@ -63,7 +63,7 @@ def test_every_frame_scores_at_least_as_high_as_in_the_pass_before(seq, forward,
     out = tmp_path / "refined"
     result = refine_run(forward, out)  # two passes: backwards, then forwards
     source, refined = load_run(forward), load_run(out)
-    np.testing.assert_array_equal(refined.states[-1], one.states[-1])  # the second pass ends where it starts
+    np.testing.assert_array_equal(refined.states[0], one.states[0])  # the second pass starts where the first ended
     which = refined.arrays["refined_pass"]
     kept = which == 0
     assert (result.n_frames, result.passes, result.n_from_forward) == (FRAMES, 2, kept.sum())

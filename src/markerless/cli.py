@@ -592,7 +592,7 @@ def demo(
         seq = _synth_cached(out / "sequence", motion, frames, cameras, seed)
         results = out / "results"
         config = TrackConfig(seed=seed)
-        _run_track(seq, results, config, "track hpf 300+500", overwrite=True)
+        _run_track(seq, results, config, "track hpf 200+450", overwrite=True)
         metrics = evaluate_run(results, seq)
         extras = _visual_outputs(results, seq)
     _print_metrics(metrics)

@@ -104,6 +104,7 @@ __all__ = [
     "HierarchicalParticleFilter",
     "aggregate_paper",
     "aggregation_depths",
+    "compass_search",
     "part_depths",
     "unique_states",
 ]
@@ -171,6 +172,14 @@ class HPFSettings:
         needs more evidence than one that stays). The remaining fine particles
         are split over the fine rounds, so a frame still costs N + M
         evaluations (plus the aggregation's).
+    descent_rounds, descent_step:
+        Not in the paper (default 0: none): a compass search on the estimate after
+        the aggregation (:func:`compass_search`), ``descent_rounds`` rounds of 2D + 1
+        evaluations at most, its steps starting at ``descent_step`` · δ. The fine
+        level's Gaussian draws move every degree of freedom at once, so near the
+        optimum most of them lose somewhere what they gain elsewhere; one degree
+        of freedom at a time, the likelihood climbs (docs/tuning.md, "A compass
+        search after the fine level").
     """
 
     n_coarse: int = setting(300, rule=COUNT)
@@ -192,6 +201,8 @@ class HPFSettings:
     search_limbs: tuple[str, ...] = setting((), rule=PART_NAMES)
     limb_search: float = setting(0.0, rule=FRACTION)
     search_margin: float = setting(0.5, rule=NON_NEGATIVE)
+    descent_rounds: int = setting(0, rule=NON_NEGATIVE)
+    descent_step: float = setting(1.0, rule=POSITIVE)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -251,6 +262,62 @@ def aggregate_paper(y: NDArray[np.float64], parts: NDArray[np.float64], part_of_
     chosen = np.argmax(lam, axis=0).astype(np.int64)  # (K,) o_k, eq. (8)
     estimate = y[chosen[part_of_dof], np.arange(y.shape[1])]  # (D,) p_{o_k, k} stacked, eq. (6)
     return estimate, chosen
+
+
+def compass_search(score_batch, x: NDArray[np.float64], lx: float, step: NDArray[np.float64],
+                   lower: NDArray[np.float64], upper: NDArray[np.float64], rounds: int,
+                   tried: list | None = None) -> tuple[NDArray[np.float64], float, int]:
+    """A compass search (coordinate pattern search) that climbs the log-likelihood from ``x``.
+
+    Not in the paper; the local layer of Gall et al.'s global-then-local
+    optimisation. Each round scores the 2D states that move one degree of freedom d
+    by ±step_d (one batch), then moves by every improving step at once if that
+    scores higher still (one more evaluation), else by the best single step; where
+    no step improves, all steps are halved (Kolda, Lewis & Torczon 2003, §3.1). The
+    result never scores below ``lx``.
+
+    Parameters
+    ----------
+    score_batch:
+        ``states (n, D) -> (n,)`` log-likelihoods.
+    x, lx:
+        ``(D,)`` the start and its log-likelihood.
+    step:
+        ``(D,)`` the first steps.
+    lower, upper:
+        ``(D,)`` the limits that every state is clipped to.
+    rounds:
+        How many rounds.
+    tried:
+        If given, each round's probes ``(2D, D)`` and their log-likelihoods ``(2D,)`` are appended.
+
+    Returns
+    -------
+    The state ``(D,)``, its log-likelihood and the evaluations made.
+    """
+    D, n_eval = len(x), 0
+    for _ in range(rounds):
+        moves = np.diag(step)  # (D, D)
+        cand = np.clip(np.concatenate([x + moves, x - moves]), lower, upper)  # (2D, D)
+        total = score_batch(cand)
+        n_eval += 2 * D
+        if tried is not None:
+            tried.append((cand, total))
+        up, down = total[:D], total[D:]
+        better = np.maximum(up, down) > lx  # (D,) the degrees of freedom with an improving step
+        b = int(np.argmax(total))
+        if not better.any():
+            step = step / 2
+            continue
+        x_b, l_b = cand[b], float(total[b])
+        if better.sum() > 1:  # every improving step together
+            together = np.clip(x + np.where(up >= down, step, -step) * better, lower, upper)
+            l_t = float(score_batch(together[None])[0])
+            n_eval += 1
+            if l_t >= l_b:
+                x_b, l_b = together, l_t
+        x, lx = x_b, l_b
+    return x.copy(), lx, n_eval
 
 
 def aggregation_depths(model: BodyModel) -> NDArray[np.int64]:
@@ -331,12 +398,13 @@ class HierarchicalParticleFilter(ParticleSetFilter):
     ``coarse_scored (N, D)`` and ``coarse_scored_parts (N, K)``: the coarse set as it was
     scored, before the feedback, and its per-part log-likelihoods; ``fine_particles (M, D)``;
     ``fine_log_likelihood (M,)`` (totals; with several fine rounds, those of the last round,
-    whose row 0 is the previous round's estimate); ``tried_particles (M, D)`` and
-    ``tried_log_likelihood (M,)``: every fine round's particles and the limb search's draws,
-    with their totals; ``chosen (K,)`` the fine candidate that gave each part its degrees of
-    freedom (for "tree": in that part's depth pass; for "greedy": -1 where the part kept its
-    starting value); ``n_evaluations_tree ()`` (the extra evaluations of "tree" or "greedy");
-    ``limb_search_gain ()`` the log-likelihood the limb search added (0 without one).
+    whose row 0 is the previous round's estimate); ``tried_particles (T, D)`` and
+    ``tried_log_likelihood (T,)``: every fine round's particles, the limb search's draws and
+    the compass search's probes (T ≤ M + 2D · descent_rounds), with their totals; ``chosen
+    (K,)`` the fine candidate that gave each part its degrees of freedom (for "tree": in that
+    part's depth pass; for "greedy": -1 where the part kept its starting value); ``n_evaluations_tree ()`` (the extra evaluations of "tree" or "greedy");
+    ``limb_search_gain ()`` the log-likelihood the limb search added (0 without one);
+    ``descent_gain ()`` the log-likelihood the compass search added (0 without one).
 
     ``StepResult.log_likelihood`` is always the estimate's own (scored once).
     """
@@ -416,6 +484,12 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         # ---- the estimate's own likelihood ------------------------------------
         if log_lik is None:
             log_lik, n_eval = self._score_one(score, estimate), n_eval + 1
+        l_searched = log_lik  # the particles' best, before the compass search
+        if cfg.descent_rounds:  # the compass search (not in the paper)
+            estimate, log_lik, extra = compass_search(
+                lambda X: as_log_weights(self._evaluate(score, X).total), estimate, log_lik,
+                cfg.descent_step * self.delta, self.lower, self.upper, cfg.descent_rounds, tried)
+            n_eval += extra
 
         if cfg.feedback:  # the refined estimate joins the coarse set (not in the paper)
             worst = int(np.argmin(lw))
@@ -440,13 +514,14 @@ class HierarchicalParticleFilter(ParticleSetFilter):
                 "chosen": chosen,
                 "n_evaluations_tree": np.asarray(n_tree),
                 "limb_search_gain": np.asarray(search_gain),
+                "descent_gain": np.asarray(log_lik - l_searched),
             },
         )
 
     @staticmethod
     def scored(step: StepResult) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The coarse set (N, D), every fine particle and limb-search draw (M, D) and the estimate:
-        ``(N + M + 1, D)``, with their log-likelihoods ``(N + M + 1,)``."""
+        """The coarse set (N, D), every fine particle, limb-search draw and compass-search probe (T, D)
+        and the estimate: ``(N + T + 1, D)``, with their log-likelihoods ``(N + T + 1,)``."""
         d = step.diagnostics
         states = np.concatenate([d["coarse_particles"], d["tried_particles"], step.estimate[None]])
         return states, np.concatenate([d["coarse_log_weights"], d["tried_log_likelihood"], [step.log_likelihood]])
