@@ -136,12 +136,12 @@ def run(args: argparse.Namespace) -> None:
         print(f"{machine()}; numba threads {numba.get_num_threads()}{'; one busy process beside' if args.busy else ''}")
         for r in [header] + rows:
             print("  ".join(f"{c:>18}" for c in r))
-        print(f"end to end (markerless track, hpf 300+500, masks given, {args.frames} frames, incl. start-up): {e2e:.1f} frames/s")
+        print(f"end to end (markerless track, the defaults, masks given, {args.frames} frames, incl. start-up): {e2e:.1f} frames/s")
         if args.record:
             append_rows("Filters, one frame", header, rows,
                         f"Command: `python benchmarks/bench_tracking.py {shlex.join(sys.argv[1:])}`"
                         f"{', one CPU-bound process beside it' if args.busy else ''}; numba threads "
-                        f"{numba.get_num_threads()}. End to end (`markerless track`, hpf 300+500, masks given, "
+                        f"{numba.get_num_threads()}. End to end (`markerless track`, the defaults, masks given, "
                         f"{args.frames} frames, incl. start-up): {e2e:.1f} frames/s.")
         if args.profile:
             prof = cProfile.Profile()
