@@ -387,7 +387,7 @@ def test_compass_search_climbs_one_degree_of_freedom_at_a_time_and_counts_its_ev
     assert lx == pytest.approx(float(score(x[None])[0]), abs=1e-12) and lx > l0
     np.testing.assert_allclose(x, target, atol=0.05)
     # at a maximum nothing improves: the steps only halve and the state stays
-    x2, l2, _ = compass_search(score, target.copy(), float(score(target[None])[0]), np.ones(3), lower, upper, 3)
+    x2, _, _ = compass_search(score, target.copy(), float(score(target[None])[0]), np.ones(3), lower, upper, 3)
     np.testing.assert_array_equal(x2, target)
     # clipped to the limits
     x3, _, _ = compass_search(score, x0, l0, np.ones(3), lower, np.array([1.0, 10.0, 10.0]), rounds=40)
