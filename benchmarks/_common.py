@@ -94,9 +94,12 @@ def chosen_sequences(tuning: bool, test: bool, family: bool,
                      only: list[str]) -> list[tuple[str, Path, tuple[str, ...]]]:
     """(name, folder, views) of the sequences a script's ``--tuning``, ``--test``, ``--family`` and names ask for,
     rendered where missing: a set of ``recipes.toml`` on views C1-C4, else the unseen family's sequences on their
-    headline views."""
+    headline views. None asked for: the script exits with status 2, saying so."""
     import sys
 
+    if not (tuning or test or family or only):
+        print("no sequences: name some, or pass --family, --tuning or --test", file=sys.stderr)
+        raise SystemExit(2)
     if tuning or test:
         from make_sequences import RECIPES, ensure_sequences, load_recipes
 

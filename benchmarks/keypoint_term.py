@@ -91,9 +91,6 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     settings = [json.loads(s) for s in args.settings]
     seqs = chosen_sequences(args.tuning, args.test, args.family, args.only)
-    if not seqs:
-        print("no sequences: name some, or pass --family or --tuning", file=sys.stderr)
-        return 2
     print(f"{'tuning set' if args.tuning else 'test set' if args.test else 'unseen family'}, seeds {args.seeds}, "
           f"{'all' if args.frames is None else args.frames} frames, keypoints {CORRUPTION}, {machine()}\n")
     head = " | ".join(f"{json.dumps(s)} mean / wrists mm" for s in settings)

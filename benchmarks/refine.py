@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -82,9 +81,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("only", nargs="*", default=[], help="unseen sequences by name")
     args = parser.parse_args(argv)
     seqs = chosen_sequences(args.tuning, args.test, args.family, args.only)
-    if not seqs:
-        print("no sequences: name some, or pass --family, --tuning or --test", file=sys.stderr)
-        return 2
     print(f"{'tuning set' if args.tuning else 'test set' if args.test else 'unseen family'}, seeds {args.seeds}, "
           f"{machine()}\n")
     with tempfile.TemporaryDirectory(prefix="markerless-refine-") as tmp:
