@@ -65,7 +65,7 @@ def test_the_spread_grows_where_the_silhouettes_cannot_tell():
     spread's Spearman against the error stays at 0.52."""
     model, rig = load_preset("default"), default_rig(4)
     lik = SilhouetteLikelihood(model, rig)
-    settings = hpf_settings(TrackConfig(coarse=300, fine=500, descent_rounds=0), n_views=4)
+    settings = hpf_settings(TrackConfig(coarse=300, fine=500, descent_rounds=0, coarse_descent_rounds=0), n_views=4)
     poses = {"side": {"r_shoulder_abd": 0.8},
              "belly": {"r_shoulder_flex": 0.4, "r_shoulder_rot": -1.5, "r_elbow_flex": 1.6}}
     spread = {}

@@ -24,7 +24,8 @@ from markerless.schema import settings_of
 CHANGED = TrackConfig(coarse=11, fine=40, particles=7, layers=2, aggregation="tree", A=0.3, noise_scale=1.5,
                       fine_scale=1.2, grid_scale=0.9, feedback=False, fine_rounds=2, fine_shrink=0.5, explore=0.2,
                       explore_first=False, explore_limbs=("l_uarm",), explore_limb_share=0.3,
-                      search_limbs=("r_uarm",), limb_search=0.25, search_margin=0.7, descent_rounds=2)
+                      search_limbs=("r_uarm",), limb_search=0.25, search_margin=0.7, descent_rounds=4,
+                      coarse_descent_rounds=2)
 
 
 def test_every_setting_is_declared_with_help():
@@ -40,7 +41,8 @@ def test_hpf_settings_come_from_the_config():
     assert s == HPFSettings(n_coarse=11, n_fine=40, A=0.3, noise_scale=1.5, grid_scale=0.9, fine_scale=1.2,
                             aggregation="tree", fine_rounds=2, fine_shrink=0.5, feedback=False, explore=0.2,
                             explore_first=False, explore_limbs=("l_uarm",), explore_limb_share=0.3,
-                            search_limbs=("r_uarm",), limb_search=0.25, search_margin=0.7, descent_rounds=2)
+                            search_limbs=("r_uarm",), limb_search=0.25, search_margin=0.7, descent_rounds=4,
+                            coarse_descent_rounds=2)
 
 
 def test_the_limb_search_needs_enough_views():

@@ -411,6 +411,25 @@ def test_hpf_compass_search_never_lowers_the_estimate_and_is_counted():
         assert before.n_evaluations < after.n_evaluations <= before.n_evaluations + 3 * (2 * TOY.D + 1)
 
 
+def test_hpf_compass_search_on_the_coarse_estimate_raises_it_and_is_counted():
+    for seed in range(3):
+        runs = {}
+        for rounds in (0, 2):
+            flt = make("hpf", TOY, TOY_DELTA, n_coarse=40, n_fine=50, aggregation="greedy",
+                       coarse_descent_rounds=rounds)
+            flt.initialise(toy_x0(), np.random.default_rng(seed))
+            rec = Recorder(chain_score(TOY, toy_x0() + 3 * TOY_DELTA, 2 * TOY_DELTA))
+            runs[rounds] = res = flt.step(rec)
+            assert res.n_evaluations == sum(len(c) for c in rec.calls)
+            x_c = res.diagnostics["coarse_estimate"]
+            assert float(res.diagnostics["coarse_log_likelihood"]) == pytest.approx(
+                float(rec.score(x_c[None]).total[0]), abs=1e-12)
+        before, after = runs[0], runs[2]
+        np.testing.assert_array_equal(before.diagnostics["coarse_scored"], after.diagnostics["coarse_scored"])
+        assert after.diagnostics["coarse_log_likelihood"] >= before.diagnostics["coarse_log_likelihood"]
+        assert before.n_evaluations < after.n_evaluations
+
+
 def test_greedy_equals_paper_for_independent_parts():
     # Independent parts: each part's eq. (8) swap raises the total by its own gain, so all are kept.
     flt = {agg: make("hpf", TOY, TOY_DELTA, n_coarse=40, n_fine=60, aggregation=agg) for agg in ("paper", "greedy")}

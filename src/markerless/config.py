@@ -28,11 +28,13 @@ run.toml and ``--sweep my_gain=1,2`` in a batch all work and are checked alike.
 
 The defaults are not the paper's Algorithm 1. They (N = 200 and M = 450,
 greedy aggregation, feedback, 3 fine rounds with fine_scale 1.5, A = 0,
-noise_scale 2, explore 0.4 in the first round, limb_search 0.4, 3 rounds of
-the compass search, a 13-pixel gradient map) were chosen in docs/tuning.md
+noise_scale 2, explore 0.4 in the first round, limb_search 0.4, a round of the
+compass search on the coarse estimate and 2 after the aggregation, a 13-pixel
+gradient map) were chosen in docs/tuning.md
 (``benchmarks/tune.py``); the paper's algorithm is N = 300 and M = 500,
 aggregation "paper", feedback false, 1 fine round, fine_scale 1, A = 0.2,
-noise_scale 1, explore 0, limb_search 0, descent_rounds 0, edge_ksize 5.
+noise_scale 1, explore 0, limb_search 0, descent_rounds 0, coarse_descent_rounds 0,
+edge_ksize 5.
 """
 
 from __future__ import annotations
@@ -135,9 +137,12 @@ class TrackConfig:
                                  FRACTION, cli="--limb-search", before=0.0)
     search_margin: float = setting(0.5, _HPF + "log-likelihood a limb-search draw must gain to replace the "
                                    "estimate.", NON_NEGATIVE, cli="--search-margin")
-    descent_rounds: int = setting(3, _HPF + "rounds of the compass search on the estimate, one degree of freedom "
+    descent_rounds: int = setting(2, _HPF + "rounds of the compass search on the estimate, one degree of freedom "
                                   "at a time, 2D + 1 evaluations each (paper: 0).", NON_NEGATIVE,
                                   cli="--descent-rounds", before=0)
+    coarse_descent_rounds: int = setting(1, _HPF + "rounds of the same compass search on the coarse estimate, "
+                                         "before the fine level (paper: 0).", NON_NEGATIVE,
+                                         cli="--coarse-descent-rounds", before=0)
     search_min_views: int = setting(3, _HPF + "the fewest views with which the limb search runs (with fewer, a "
                                     "wrong limb lies inside every silhouette too often: docs/tuning.md).", COUNT)
     views: tuple[str, ...] = setting((), "Cameras to use, e.g. C1,C2 (default: all).", CAMERA_NAMES, cli="--views")
@@ -370,6 +375,7 @@ def hpf_settings(config: TrackConfig, n_views: int) -> HPFSettings:
         explore_limb_share=config.explore_limb_share, search_limbs=config.search_limbs,
         limb_search=config.limb_search if search else 0.0,
         search_margin=config.search_margin, descent_rounds=config.descent_rounds,
+        coarse_descent_rounds=config.coarse_descent_rounds,
     )
 
 

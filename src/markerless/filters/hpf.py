@@ -180,6 +180,10 @@ class HPFSettings:
         optimum most of them lose somewhere what they gain elsewhere; one degree
         of freedom at a time, the likelihood climbs (docs/tuning.md, "A compass
         search after the fine level").
+    coarse_descent_rounds:
+        Not in the paper (default 0: none): rounds of the same compass search on the
+        coarse estimate X̂_c before the fine level samples around it (docs/tuning.md,
+        "A compass round on the coarse estimate").
     """
 
     n_coarse: int = setting(300, rule=COUNT)
@@ -203,6 +207,7 @@ class HPFSettings:
     search_margin: float = setting(0.5, rule=NON_NEGATIVE)
     descent_rounds: int = setting(0, rule=NON_NEGATIVE)
     descent_step: float = setting(1.0, rule=POSITIVE)
+    coarse_descent_rounds: int = setting(0, rule=NON_NEGATIVE)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -392,7 +397,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
 
     Step diagnostics
     ----------------
-    ``coarse_estimate (D,)`` X̂_c; ``coarse_log_likelihood ()``;
+    ``coarse_estimate (D,)`` X̂_c (after its compass search, if any); ``coarse_log_likelihood ()``;
     ``n_unique_coarse ()`` distinct coarse states scored; ``coarse_particles
     (N, D)`` and ``coarse_log_weights (N,)`` (after the feedback); ``coarse_ess ()``;
     ``coarse_scored (N, D)`` and ``coarse_scored_parts (N, K)``: the coarse set as it was
@@ -400,11 +405,13 @@ class HierarchicalParticleFilter(ParticleSetFilter):
     ``fine_log_likelihood (M,)`` (totals; with several fine rounds, those of the last round,
     whose row 0 is the previous round's estimate); ``tried_particles (T, D)`` and
     ``tried_log_likelihood (T,)``: every fine round's particles, the limb search's draws and
-    the compass search's probes (T ≤ M + 2D · descent_rounds), with their totals; ``chosen
+    the compass searches' probes (T ≤ M + 2D · (descent_rounds + coarse_descent_rounds)), with
+    their totals; ``chosen
     (K,)`` the fine candidate that gave each part its degrees of freedom (for "tree": in that
     part's depth pass; for "greedy": -1 where the part kept its starting value); ``n_evaluations_tree ()`` (the extra evaluations of "tree" or "greedy");
     ``limb_search_gain ()`` the log-likelihood the limb search added (0 without one);
-    ``descent_gain ()`` the log-likelihood the compass search added (0 without one).
+    ``descent_gain ()`` the log-likelihood the compass search after the aggregation added (0
+    without one).
 
     ``StepResult.log_likelihood`` is always the estimate's own (scored once).
     """
@@ -445,11 +452,14 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         lw = lw_unique[inverse]  # (N,) log π_j(t+1)
         scored, scored_parts = s, coarse.parts[inverse]  # (N, D), (N, K): the coarse set as scored
         j = int(np.argmax(lw))  # eq. (4): j = argmax π_j
-        x_c = s[j].copy()  # SubEstState: X̂_c(t+1) = s_j(t+1)
+        x_c, lx_c = s[j].copy(), float(lw[j])  # SubEstState: X̂_c(t+1) = s_j(t+1)
+        tried: list[tuple[NDArray, NDArray]] = []  # every fine round's, limb-search draw's and probe's (states, totals)
+        if cfg.coarse_descent_rounds:  # the compass search on X̂_c (not in the paper)
+            x_c, lx_c, extra = self._compass(score, x_c, lx_c, cfg.coarse_descent_rounds, tried)
+            n_eval += extra
 
         # ---- fine level ---------------------------------------------------
         estimate, log_lik, n_tree, search_gain = x_c, None, 0, 0.0  # log_lik: None until the estimate is scored
-        tried: list[tuple[NDArray, NDArray]] = []  # every fine round's and limb-search draw's (states, totals)
         for r, m in enumerate(self._round_sizes()):
             omega = rng.standard_normal((m, self.D))  # (m, D)
             spread = cfg.fine_scale * cfg.fine_shrink**r * self.delta
@@ -468,7 +478,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
                 estimate, chosen = aggregate_paper(y, fine.parts, self.part_of_dof)  # EstState, eqs. (6)-(8)
                 log_lik = None
             elif cfg.aggregation == "greedy":
-                estimate, log_lik, chosen, extra = self._aggregate_greedy(score, y, fine, x_c, float(lw[j]))
+                estimate, log_lik, chosen, extra = self._aggregate_greedy(score, y, fine, x_c, lx_c)
                 n_tree += extra
             else:
                 estimate, chosen, extra = self._aggregate_tree(score, y, fine.parts)
@@ -486,9 +496,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
             log_lik, n_eval = self._score_one(score, estimate), n_eval + 1
         l_searched = log_lik  # the particles' best, before the compass search
         if cfg.descent_rounds:  # the compass search (not in the paper)
-            estimate, log_lik, extra = compass_search(
-                lambda X: as_log_weights(self._evaluate(score, X).total), estimate, log_lik,
-                cfg.descent_step * self.delta, self.lower, self.upper, cfg.descent_rounds, tried)
+            estimate, log_lik, extra = self._compass(score, estimate, log_lik, cfg.descent_rounds, tried)
             n_eval += extra
 
         if cfg.feedback:  # the refined estimate joins the coarse set (not in the paper)
@@ -500,7 +508,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
             score_estimate=False,  # already scored
             diagnostics={
                 "coarse_estimate": x_c,
-                "coarse_log_likelihood": np.asarray(lw[j]),
+                "coarse_log_likelihood": np.asarray(lx_c),
                 "n_unique_coarse": np.asarray(len(unique)),
                 "coarse_particles": s.copy(),
                 "coarse_log_weights": lw.copy(),
@@ -574,6 +582,12 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         """Fine particles per round: M (less the limb search's) split as evenly as possible over ``fine_rounds``."""
         R, M = self.settings.fine_rounds, self.M - self.settings.n_search
         return [M // R + (1 if r < M % R else 0) for r in range(R)]
+
+    def _compass(self, score: ScoreFn, x: NDArray[np.float64], lx: float, rounds: int, tried: list
+                 ) -> tuple[NDArray[np.float64], float, int]:
+        """:func:`compass_search` from ``x (D,)`` (log-likelihood ``lx``), steps from ``descent_step`` · δ."""
+        return compass_search(lambda X: as_log_weights(self._evaluate(score, X).total), x, lx,
+                              self.settings.descent_step * self.delta, self.lower, self.upper, rounds, tried)
 
     def _score_one(self, score: ScoreFn, x: NDArray[np.float64]) -> float:
         """The log-likelihood of one state ``(D,)``."""
