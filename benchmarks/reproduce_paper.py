@@ -221,8 +221,8 @@ def limb_search_text(config) -> str:
             f"with at least {config.search_min_views} views")
 
 
-PAPER_RULES = {"aggregation": "paper", "explore": 0.0, "limb_search": 0.0, "descent_rounds": 0, "coarse_descent_rounds": 0, "feedback": False,
-               "fine_rounds": 1, "fine_scale": 1.0, "A": 0.2}
+PAPER_RULES = {"aggregation": "paper", "explore": 0.0, "limb_search": 0.0, "descent_rounds": 0,
+               "coarse_descent_rounds": 0, "feedback": False, "fine_rounds": 1, "fine_scale": 1.0, "A": 0.2}
 """The hierarchical filter's Algorithm 1 as written: eq. (8) aggregation, no exploration, no limb search, no
 compass search, no feedback, one fine round with D = diag(δ), A = 0.2 (the noise scale and N, M stay
 TrackConfig's)."""

@@ -28,7 +28,9 @@ from markerless.observe import (
     estimate_gain,
     fill_holes,
     foreground_mask,
+    image_edges,
     iter_observations,
+    keep_near,
     keep_largest_components,
     mask_iou,
     mask_source,
@@ -509,6 +511,34 @@ def test_observe_frame() -> None:
         observe_frame(half_plane())
 
 
+def test_image_edges_inside_the_silhouette_join_the_gradient_map() -> None:
+    """An edge of the image deep inside the silhouette (an arm in front of the torso) raises the map along it;
+    one within INNER_ERODE pixels of the outline or outside the person changes nothing."""
+    mask = np.zeros((H, W), bool)
+    mask[40:200, 60:260] = True
+    gray = np.full((H, W), 60, np.uint8)
+    gray[:, 160:] = 200  # a step inside the person
+    gray[:, :63] = 200  # one 3 px inside the outline, and beyond it outside
+    gray[:, :20] = 60
+    plain = observe_frame(mask[None])
+    seen = observe_frame(mask[None], edges_in_image=[image_edges(gray)])
+    assert seen.edges[0, 120, 158:162].max() > 0.4  # the step's line, 1 px wide (the outline's is 2)
+    np.testing.assert_array_equal(seen.edges[:, :, :150], plain.edges[:, :, :150])  # near the outline, outside
+    np.testing.assert_array_equal(seen.edges[:, :, 170:], plain.edges[:, :, 170:])
+    assert (seen.edges >= plain.edges).all()
+    np.testing.assert_array_equal(observe_frame(mask[None], edges_in_image=[None]).edges, plain.edges)
+    with pytest.raises(ValueError, match="one entry per view"):
+        observe_frame(mask[None], edges_in_image=[])
+    # foreground dropped far from the body: the maps made again keep the image's edges
+    other = mask.copy()
+    other[10:30, 290:310] = True
+    region = np.zeros((1, H, W), bool)
+    region[0, 100:120, 100:120] = True
+    kept = keep_near(observe_frame(other[None], edges_in_image=[image_edges(gray)]), region)
+    np.testing.assert_array_equal(kept.masks[0], mask)
+    np.testing.assert_array_equal(kept.edges, seen.edges)
+
+
 def test_views_of_different_sizes_keep_their_own_maps() -> None:
     """Each view's maps are those of its own image, in the corner of arrays of the largest size."""
     wide = half_plane()  # (40, 60)
@@ -586,11 +616,16 @@ def test_iter_observations_uses_masks_when_present(tmp_path: Path) -> None:
     truths = write_scene_sequence(tmp_path / "seq", 3, with_masks=True, with_plates=True)
     seq = open_sequence(tmp_path / "seq")
     assert mask_source(seq, "C1") == "masks"
-    items = list(iter_observations(seq, ObserveParams(), start=1))
+    items = list(iter_observations(seq, ObserveParams(inner_edges=False), start=1))
     assert [f for f, _ in items] == [1, 2]
     for f, obs in items:
         np.testing.assert_array_equal(obs.masks, truths[f])
         np.testing.assert_array_equal(obs.edges, edge_map(truths[f], ObserveParams().edge_ksize))
+    for (f, obs), (_, inner) in zip(items, iter_observations(seq, ObserveParams(), start=1)):  # the images decoded
+        grays = [cv2.cvtColor(cv2.imread(str(seq.cameras[c].images[f])), cv2.COLOR_BGR2GRAY) for c in seq.camera_names]
+        np.testing.assert_array_equal(inner.edges, observe_frame(truths[f], edges_in_image=map(image_edges, grays))
+                                      .edges)
+        assert (inner.edges >= obs.edges).all()
 
 
 def test_iter_observations_subtracts_plates_else_runs_mog(tmp_path: Path) -> None:

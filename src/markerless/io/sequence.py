@@ -523,23 +523,49 @@ class Sequence:
             True on the person; a list of V ``(H_v, W_v)`` arrays when the
             cameras differ in image size.
         """
-        checked = [c for c in self._select(cameras) if c.images] if check_images else []
-        for f, masks in self._iterate(cameras, start, stop, masks=True):
-            for c in checked:
-                self._check_image(c, f)
+        if not check_images:
+            yield from self._iterate(cameras, start, stop, masks=True)
+            return
+        for f, masks, _ in self.iter_checked_masks(cameras, start, stop):
             yield f, masks
 
-    def _check_image(self, c: CameraFiles, frame: int) -> None:
-        """Decode one image that the masks stand in for; warn of, and record, a damaged one."""
+    def iter_checked_masks(
+        self,
+        cameras: SequenceOf[str] | None = None,
+        start: int = 0,
+        stop: int | None = None,
+    ) -> Iterator[tuple[int, np.ndarray, list[np.ndarray | None]]]:
+        """Stream precomputed masks like :meth:`iter_masks` with ``check_images``, and the images decoded.
+
+        Yields
+        ------
+        f : int
+            Frame number.
+        masks : (V, H, W) bool
+            As :meth:`iter_masks`.
+        grays : V arrays (H_v, W_v) uint8 or None
+            Each camera's image of the frame in grey levels; None where the
+            camera has a video (not decoded) or the image is damaged (warned of
+            and recorded in :attr:`damaged`).
+        """
+        selected = self._select(cameras)
+        for f, masks in self._iterate(cameras, start, stop, masks=True):
+            yield f, masks, [self._check_image(c, f) if c.images else None for c in selected]
+
+    def _check_image(self, c: CameraFiles, frame: int) -> np.ndarray | None:
+        """Decode one image that the masks stand in for, in grey levels; warn of, and record, a damaged one
+        (None). Decoded in colour and converted, as the frames of background subtraction are, so that
+        both give the same grey levels."""
         path = c.images[frame]
-        image = _read_gray(path)
-        if image is not None and image.shape[::-1] == tuple(c.size):
-            return
+        image = _read_color(path)
+        if image is not None and image.shape[1::-1] == tuple(c.size):
+            return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         self.damaged[c.name, frame] = path
         why = ("cannot read this image (truncated or damaged file)" if image is None else
                f"image is {image.shape[1]}x{image.shape[0]} pixels, but the calibration says {c.size[0]}x{c.size[1]}")
         warn_input(f"{why}; its mask is used, so the frame is kept", category=SequenceWarning, stacklevel=4,
                    path=path, camera=c.name, frame=frame)
+        return None
 
     # ---------------------------------------------------------------- helpers
 

@@ -38,7 +38,9 @@ from markerless.observe.foreground import (
     mask_iou,
 )
 from markerless.observe.keypoints import KeypointFrame, choose_person, frame_keypoints, projected_keypoints
-from markerless.observe.maps import Observation, common_frame, edge_map, edge_normaliser, observe_frame, region_map
+from markerless.observe.maps import (
+    Observation, common_frame, edge_map, edge_normaliser, image_edges, observe_frame, region_map,
+)
 from markerless.observe.background import BackgroundParams, LearntPlate, learn_plate, sample_frames, temporal_median
 from markerless.observe.stream import ObserveParams, iter_observations, keep_near, mask_source, prefetch
 
@@ -64,6 +66,7 @@ __all__ = [
     "estimate_gain",
     "fill_holes",
     "foreground_mask",
+    "image_edges",
     "iter_observations",
     "keep_largest_components",
     "keep_near",

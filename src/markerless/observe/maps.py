@@ -13,6 +13,12 @@ map of the paper's section 2.1.2, :func:`region_map` the region map, and
     obs.masks, obs.edges, obs.regions             # (V, H, W) each
     edges, regions = obs.padded_maps()            # (V, H + 2, W + 2), as the kernels read them
 
+Where the frame's image is at hand, the gradient map also holds the image's own
+edges *inside* the silhouette (:func:`image_edges`, merged by
+:func:`observe_frame`): an arm in front of the torso has no outline in the mask,
+but it has one in the image. Not in the paper (docs/tuning.md, "Image edges inside
+the silhouette, with the compass search").
+
 Cameras of one rig may differ in image size. :func:`observe_frame` then takes
 a list of V masks ``(H_v, W_v)``, computes each view's maps at its own size and
 places them in the top-left corner of common ``(V, H, W)`` arrays, H and W the
@@ -38,10 +44,24 @@ import numpy as np
 from markerless.observe.keypoints import KeypointFrame
 from markerless.schema import ODD, ODD_OR_OFF, check_value
 
-__all__ = ["Observation", "common_frame", "edge_map", "edge_normaliser", "observe_frame", "region_map"]
+__all__ = ["INNER_CANNY", "INNER_ERODE", "Observation", "common_frame", "edge_map", "edge_normaliser", "image_edges",
+           "observe_frame", "region_map"]
 
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+
+INNER_CANNY = (100.0, 250.0)
+"""Canny's hysteresis thresholds for :func:`image_edges` (on 8-bit grey levels; docs/tuning.md)."""
+
+INNER_ERODE = 7
+"""Image edges count only this many pixels or more inside the silhouette: nearer the outline, the
+mask's own outline speaks, and the person's edge against the background is the same line."""
+_INNER_DISC = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * INNER_ERODE + 1, 2 * INNER_ERODE + 1))
+
+
+def image_edges(gray: np.ndarray) -> np.ndarray:
+    """The image's own edges: ``gray (H, W)`` uint8 -> ``(H, W)`` bool, Canny with :data:`INNER_CANNY`."""
+    return cv2.Canny(np.ascontiguousarray(gray), *INNER_CANNY) > 0
 
 
 def _from_channels(images: np.ndarray, n_views: int) -> np.ndarray:
@@ -121,13 +141,27 @@ def edge_map(
     return edges[0] if mask.ndim == 2 else edges
 
 
-def _fill_edge_maps(masks: np.ndarray, out: np.ndarray, ksize: int, sigma: float, normalise: bool) -> None:
-    """Write the edge maps of ``masks (V, H, W)`` bool into ``out (V, H, W)`` float32, zeros outside each box."""
+def _fill_edge_maps(masks: np.ndarray, out: np.ndarray, ksize: int, sigma: float, normalise: bool,
+                    inner: np.ndarray | None = None) -> None:
+    """Write the edge maps of ``masks (V, H, W)`` bool into ``out (V, H, W)`` float32, zeros outside each box;
+    with ``inner (V, H, W)`` bool image edges (``None`` for a view without), those inside the silhouette too."""
     scale = edge_normaliser(ksize, sigma) if normalise else None
     for v in range(masks.shape[0]):  # one view at a time, each on its own box
         box = _edge_box(masks[v], ksize)
         if box is not None:
-            out[v][box] = _edge_map_box(np.ascontiguousarray(masks[v][box]), ksize, sigma, scale)
+            mask = np.ascontiguousarray(masks[v][box])
+            out[v][box] = _edge_map_box(mask, ksize, sigma, scale)
+            if inner is not None and inner[v] is not None:
+                out[v][box] = np.maximum(out[v][box], _inner_map_box(mask, inner[v][box], ksize, sigma, scale))
+
+
+def _inner_map_box(mask: np.ndarray, edges: np.ndarray, ksize: int, sigma: float, scale: float | None) -> np.ndarray:
+    """The image ``edges (h, w)`` bool at least :data:`INNER_ERODE` pixels inside ``mask (h, w)`` bool, blurred
+    and scaled as the outline is in :func:`_edge_map_box`: (h, w) float32."""
+    inside = cv2.erode(mask.view(np.uint8), _INNER_DISC, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    lines = (edges & (inside > 0)).astype(np.float32)
+    blurred = cv2.GaussianBlur(lines, (ksize, ksize), sigma, borderType=cv2.BORDER_REPLICATE)
+    return blurred if scale is None else np.clip(blurred / scale, 0.0, 1.0)
 
 
 def _edge_box(mask: np.ndarray, ksize: int) -> tuple[slice, slice] | None:
@@ -215,6 +249,11 @@ class Observation:
         One person's 2D keypoint detections per view
         (:mod:`markerless.observe.keypoints`), where the run reads them; the
         likelihood then adds its keypoint term.
+    image_edges : V arrays (H_v, W_v) bool or None, optional
+        Each view's image edges (:func:`image_edges`; None for a view whose image
+        was not decoded), merged into :attr:`edges` inside the silhouette and kept
+        so that maps made again from fewer pixels of foreground
+        (:func:`markerless.observe.keep_near`) keep them too.
     """
 
     masks: np.ndarray
@@ -223,6 +262,7 @@ class Observation:
     padded: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
     sizes: np.ndarray | None = None
     keypoints: KeypointFrame | None = None
+    image_edges: list | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         V, H, W = self.masks.shape
@@ -288,7 +328,8 @@ def common_frame(views: SequenceOf[np.ndarray]) -> tuple[np.ndarray, np.ndarray]
 
 
 def observe_frame(
-    masks: np.ndarray | SequenceOf[np.ndarray], edge_ksize: int = 13, edge_sigma: float = 0.0, region_blur: int = 0
+    masks: np.ndarray | SequenceOf[np.ndarray], edge_ksize: int = 13, edge_sigma: float = 0.0, region_blur: int = 0,
+    edges_in_image: SequenceOf[np.ndarray | None] | None = None,
 ) -> Observation:
     """Edge and region maps of one frame's masks.
 
@@ -304,6 +345,10 @@ def observe_frame(
         Gaussian of :func:`edge_map` (default 13, as :class:`ObserveParams`).
     region_blur:
         Blur of :func:`region_map` (0: off).
+    edges_in_image : V arrays (H_v, W_v) bool or None, optional
+        Each view's :func:`image_edges` (None for a view without): those at least
+        :data:`INNER_ERODE` pixels inside its silhouette join its gradient map, blurred
+        and scaled as the outline is, by their maximum.
 
     Returns
     -------
@@ -325,12 +370,16 @@ def observe_frame(
     V, H, W = masks.shape
     padded = (np.zeros((V, H + 2, W + 2), np.float32), np.zeros((V, H + 2, W + 2), np.float32))
     edges, regions = (p[:, 1:-1, 1:-1] for p in padded)
+    inner = None if edges_in_image is None else list(edges_in_image)
+    if inner is not None and len(inner) != V:
+        raise ValueError(f"edges_in_image must hold one entry per view ({V}), got {len(inner)}")
     if sizes is None:
-        _fill_edge_maps(masks, edges, edge_ksize, edge_sigma, normalise=True)
+        _fill_edge_maps(masks, edges, edge_ksize, edge_sigma, normalise=True, inner=inner)
         regions[...] = region_map(masks, region_blur)
     else:
         for v, (w, h) in enumerate(sizes.tolist()):  # each view at its own size
             own = np.ascontiguousarray(masks[v, :h, :w])
-            _fill_edge_maps(own[None], edges[v : v + 1, :h, :w], edge_ksize, edge_sigma, normalise=True)
+            _fill_edge_maps(own[None], edges[v : v + 1, :h, :w], edge_ksize, edge_sigma, normalise=True,
+                            inner=None if inner is None else inner[v : v + 1])
             regions[v, :h, :w] = region_map(own, region_blur)
-    return Observation(masks=masks, edges=edges, regions=regions, padded=padded, sizes=sizes)
+    return Observation(masks=masks, edges=edges, regions=regions, padded=padded, sizes=sizes, image_edges=inner)

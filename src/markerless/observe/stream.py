@@ -18,10 +18,11 @@ from collections.abc import Iterator, Mapping, Sequence as SequenceOf
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
+import cv2
 import numpy as np
 
 from markerless.observe.foreground import ForegroundParams, MogForeground, MogParams, PlateForeground, keep_touching
-from markerless.observe.maps import Observation, observe_frame
+from markerless.observe.maps import Observation, image_edges, observe_frame
 from markerless.schema import ODD, ODD_OR_OFF, check_fields, setting
 
 if TYPE_CHECKING:
@@ -50,6 +51,10 @@ class ObserveParams:
         the paper's map.
     region_blur:
         Blur of the region map (0: off).
+    inner_edges:
+        Merge the image's own edges inside the silhouette into the gradient map
+        (:func:`~markerless.observe.maps.image_edges`), where the frame's image is
+        decoded (not for a camera with masks and a video). Not in the paper.
     """
 
     foreground: ForegroundParams = field(default_factory=ForegroundParams)
@@ -57,6 +62,7 @@ class ObserveParams:
     edge_ksize: int = setting(13, rule=ODD)
     edge_sigma: float = setting(0.0)
     region_blur: int = setting(0, rule=ODD_OR_OFF)
+    inner_edges: bool = setting(True)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -84,7 +90,7 @@ def keep_near(obs: Observation, regions: np.ndarray, params: ObserveParams = Obs
     kept = [keep_touching(m, regions[v, : m.shape[0], : m.shape[1]]) for v, m in enumerate(own)]
     if all(k is m for k, m in zip(kept, own)):  # keep_touching hands back what it leaves alone
         return obs
-    return observe_frame(kept, params.edge_ksize, params.edge_sigma, params.region_blur)
+    return observe_frame(kept, params.edge_ksize, params.edge_sigma, params.region_blur, obs.image_edges)
 
 
 def iter_observations(
@@ -138,24 +144,28 @@ def iter_observations(
                    else MogForeground(params.mog) for n in from_images}
     stop = sequence.n_frames if stop is None else stop
 
-    mask_stream = sequence.iter_masks(from_masks, start, stop, check_images=True) if from_masks else None
+    mask_stream = sequence.iter_checked_masks(from_masks, start, stop) if from_masks else None
     image_stream = sequence.iter_frames(from_images, start, stop) if from_images else None
     try:
         for f in range(start, stop):
             views: dict[str, np.ndarray] = {}
+            grays: dict[str, np.ndarray | None] = {}
             if mask_stream is not None:
                 item = next(mask_stream, None)
                 if item is None:
                     return
                 views.update(zip(from_masks, item[1]))
+                grays.update(zip(from_masks, item[2]))
             if image_stream is not None:
                 item = next(image_stream, None)
                 if item is None:
                     return
                 for name, image in zip(from_images, item[1]):
                     views[name] = subtractors[name].apply(image)
+                    grays[name] = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if params.inner_edges else None
             masks = [views[n] for n in names]  # each camera at its own size
-            yield f, observe_frame(masks, params.edge_ksize, params.edge_sigma, params.region_blur)
+            inner = [None if grays[n] is None else image_edges(grays[n]) for n in names] if params.inner_edges else None
+            yield f, observe_frame(masks, params.edge_ksize, params.edge_sigma, params.region_blur, inner)
     finally:
         for stream in (mask_stream, image_stream):
             if stream is not None:
