@@ -616,12 +616,12 @@ def test_iter_observations_uses_masks_when_present(tmp_path: Path) -> None:
     truths = write_scene_sequence(tmp_path / "seq", 3, with_masks=True, with_plates=True)
     seq = open_sequence(tmp_path / "seq")
     assert mask_source(seq, "C1") == "masks"
-    items = list(iter_observations(seq, ObserveParams(inner_edges=False), start=1))
+    items = list(iter_observations(seq, ObserveParams(), start=1))
     assert [f for f, _ in items] == [1, 2]
     for f, obs in items:
         np.testing.assert_array_equal(obs.masks, truths[f])
         np.testing.assert_array_equal(obs.edges, edge_map(truths[f], ObserveParams().edge_ksize))
-    for (f, obs), (_, inner) in zip(items, iter_observations(seq, ObserveParams(), start=1)):  # the images decoded
+    for (f, obs), (_, inner) in zip(items, iter_observations(seq, ObserveParams(inner_edges=True), start=1)):
         grays = [cv2.cvtColor(cv2.imread(str(seq.cameras[c].images[f])), cv2.COLOR_BGR2GRAY) for c in seq.camera_names]
         np.testing.assert_array_equal(inner.edges, observe_frame(truths[f], edges_in_image=map(image_edges, grays))
                                       .edges)

@@ -521,9 +521,8 @@ def test_a_damaged_image_beside_its_mask_is_warned_of_and_recorded(tmp_path: Pat
                         "mask is used, so the frame is kept",
                         f"{root / 'images' / 'C1' / '000002.png'}, camera 'C1', frame 2: image is 64x50 pixels, "
                         "but the calibration says 64x48; its mask is used, so the frame is kept"]
-    with warnings.catch_warnings():  # the same check, with the images it decoded handed on (grey levels)
+    with warnings.catch_warnings():  # the same check, with the images it decoded handed on
         warnings.simplefilter("ignore", SequenceWarning)
-        grays = {f: g for f, _, g in seq.iter_checked_masks()}
-    assert [g is None for f in range(3) for g in grays[f]] == [False, False, False, True, True, False]
-    image = cv2.imread(str(root / "images" / "C1" / "000000.png"))
-    np.testing.assert_array_equal(grays[0][0], cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
+        images = {f: i for f, _, i in seq.iter_checked_masks()}
+    assert [i is None for f in range(3) for i in images[f]] == [False, False, False, True, True, False]
+    np.testing.assert_array_equal(images[0][0], cv2.imread(str(root / "images" / "C1" / "000000.png")))

@@ -30,11 +30,11 @@ The defaults are not the paper's Algorithm 1. They (N = 200 and M = 450,
 greedy aggregation, feedback, 3 fine rounds with fine_scale 1.5, A = 0,
 noise_scale 2, explore 0.4 in the first round, limb_search 0.4, a round of the
 compass search on the coarse estimate and 2 after the aggregation, a 13-pixel
-gradient map with the image's edges inside the silhouette) were chosen in docs/tuning.md
+gradient map) were chosen in docs/tuning.md
 (``benchmarks/tune.py``); the paper's algorithm is N = 300 and M = 500,
 aggregation "paper", feedback false, 1 fine round, fine_scale 1, A = 0.2,
 noise_scale 1, explore 0, limb_search 0, descent_rounds 0, coarse_descent_rounds 0,
-edge_ksize 5, inner_edges false.
+edge_ksize 5.
 """
 
 from __future__ import annotations
@@ -167,9 +167,10 @@ class TrackConfig:
                                      "beside the silhouettes.", POSITIVE)
     edge_ksize: int = setting(ObserveParams.edge_ksize, "The gradient map's Gaussian, odd (paper: 5; 13 tolerates "
                               "the model's shape error, docs/tuning.md).", ODD, before=5)
-    inner_edges: bool = setting(True, "Score the outline also against the image's own edges inside the "
-                                "silhouette, where the image is decoded (an arm in front of the torso; paper: off, "
-                                "docs/tuning.md).", cli="--inner-edges/--no-inner-edges", before=False)
+    inner_edges: bool = setting(False, "Score the outline also against the image's own edges inside the "
+                                "silhouette, where the image is decoded (an arm in front of the torso; off: it "
+                                "costs the joint spread's correlation with the error, docs/tuning.md).",
+                                cli="--inner-edges/--no-inner-edges")
     background: str = setting(
         "median", "Cameras with neither masks nor a plate: median (a plate learnt from the video, its temporal "
         "median; MOG2 where that is unreliable) or mog (OpenCV's MOG2 from the first frame).",

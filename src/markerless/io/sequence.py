@@ -523,10 +523,10 @@ class Sequence:
             True on the person; a list of V ``(H_v, W_v)`` arrays when the
             cameras differ in image size.
         """
-        if not check_images:
-            yield from self._iterate(cameras, start, stop, masks=True)
-            return
-        for f, masks, _ in self.iter_checked_masks(cameras, start, stop):
+        checked = [c for c in self._select(cameras) if c.images] if check_images else []
+        for f, masks in self._iterate(cameras, start, stop, masks=True):
+            for c in checked:
+                self._check_image(c, f)
             yield f, masks
 
     def iter_checked_masks(
@@ -535,7 +535,10 @@ class Sequence:
         start: int = 0,
         stop: int | None = None,
     ) -> Iterator[tuple[int, np.ndarray, list[np.ndarray | None]]]:
-        """Stream precomputed masks like :meth:`iter_masks` with ``check_images``, and the images decoded.
+        """Stream precomputed masks like :meth:`iter_masks` with ``check_images``, and the images checked.
+
+        The images are decoded in colour here (in grey levels by :meth:`iter_masks`), for a user of
+        the images themselves (:func:`markerless.observe.iter_observations`'s image edges).
 
         Yields
         ------
@@ -543,23 +546,22 @@ class Sequence:
             Frame number.
         masks : (V, H, W) bool
             As :meth:`iter_masks`.
-        grays : V arrays (H_v, W_v) uint8 or None
-            Each camera's image of the frame in grey levels; None where the
-            camera has a video (not decoded) or the image is damaged (warned of
-            and recorded in :attr:`damaged`).
+        images : V arrays (H_v, W_v, 3) uint8 or None
+            Each camera's BGR image of the frame; None where the camera has a
+            video (not decoded) or the image is damaged (warned of and recorded
+            in :attr:`damaged`).
         """
         selected = self._select(cameras)
         for f, masks in self._iterate(cameras, start, stop, masks=True):
-            yield f, masks, [self._check_image(c, f) if c.images else None for c in selected]
+            yield f, masks, [self._check_image(c, f, colour=True) if c.images else None for c in selected]
 
-    def _check_image(self, c: CameraFiles, frame: int) -> np.ndarray | None:
-        """Decode one image that the masks stand in for, in grey levels; warn of, and record, a damaged one
-        (None). Decoded in colour and converted, as the frames of background subtraction are, so that
-        both give the same grey levels."""
+    def _check_image(self, c: CameraFiles, frame: int, colour: bool = False) -> np.ndarray | None:
+        """Decode one image that the masks stand in for (in grey levels, or BGR with ``colour``); warn of, and
+        record, a damaged one (None)."""
         path = c.images[frame]
-        image = _read_color(path)
+        image = (_read_color if colour else _read_gray)(path)
         if image is not None and image.shape[1::-1] == tuple(c.size):
-            return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+            return image
         self.damaged[c.name, frame] = path
         why = ("cannot read this image (truncated or damaged file)" if image is None else
                f"image is {image.shape[1]}x{image.shape[0]} pixels, but the calibration says {c.size[0]}x{c.size[1]}")

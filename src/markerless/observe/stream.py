@@ -54,7 +54,8 @@ class ObserveParams:
     inner_edges:
         Merge the image's own edges inside the silhouette into the gradient map
         (:func:`~markerless.observe.maps.image_edges`), where the frame's image is
-        decoded (not for a camera with masks and a video). Not in the paper.
+        decoded (not for a camera with masks and a video; grey levels converted
+        from colour in both cases). Not in the paper; off by default (docs/tuning.md).
     """
 
     foreground: ForegroundParams = field(default_factory=ForegroundParams)
@@ -62,7 +63,7 @@ class ObserveParams:
     edge_ksize: int = setting(13, rule=ODD)
     edge_sigma: float = setting(0.0)
     region_blur: int = setting(0, rule=ODD_OR_OFF)
-    inner_edges: bool = setting(True)
+    inner_edges: bool = setting(False)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -144,27 +145,34 @@ def iter_observations(
                    else MogForeground(params.mog) for n in from_images}
     stop = sequence.n_frames if stop is None else stop
 
-    mask_stream = sequence.iter_checked_masks(from_masks, start, stop) if from_masks else None
+    mask_stream = None
+    if from_masks:  # the images beside the masks are checked; in colour where their edges are wanted too
+        mask_stream = (sequence.iter_checked_masks(from_masks, start, stop) if params.inner_edges else
+                       ((f, masks, [None] * len(from_masks))
+                        for f, masks in sequence.iter_masks(from_masks, start, stop, check_images=True)))
     image_stream = sequence.iter_frames(from_images, start, stop) if from_images else None
     try:
         for f in range(start, stop):
             views: dict[str, np.ndarray] = {}
-            grays: dict[str, np.ndarray | None] = {}
+            images: dict[str, np.ndarray | None] = {}  # BGR, where decoded
             if mask_stream is not None:
                 item = next(mask_stream, None)
                 if item is None:
                     return
                 views.update(zip(from_masks, item[1]))
-                grays.update(zip(from_masks, item[2]))
+                images.update(zip(from_masks, item[2]))
             if image_stream is not None:
                 item = next(image_stream, None)
                 if item is None:
                     return
                 for name, image in zip(from_images, item[1]):
                     views[name] = subtractors[name].apply(image)
-                    grays[name] = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if params.inner_edges else None
+                    images[name] = image
             masks = [views[n] for n in names]  # each camera at its own size
-            inner = [None if grays[n] is None else image_edges(grays[n]) for n in names] if params.inner_edges else None
+            inner = None
+            if params.inner_edges:
+                inner = [None if images[n] is None else image_edges(cv2.cvtColor(images[n], cv2.COLOR_BGR2GRAY))
+                         for n in names]
             yield f, observe_frame(masks, params.edge_ksize, params.edge_sigma, params.region_blur, inner)
     finally:
         for stream in (mask_stream, image_stream):
