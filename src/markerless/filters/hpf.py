@@ -183,7 +183,7 @@ class HPFSettings:
     coarse_descent_rounds:
         Not in the paper (default 0: none): rounds of the same compass search on the
         coarse estimate X̂_c before the fine level samples around it (docs/tuning.md,
-        "A compass round on the coarse estimate").
+        "Compass variants, and what the silhouettes cannot tell").
     """
 
     n_coarse: int = setting(300, rule=COUNT)

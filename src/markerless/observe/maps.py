@@ -16,8 +16,9 @@ map of the paper's section 2.1.2, :func:`region_map` the region map, and
 Where the frame's image is at hand, the gradient map also holds the image's own
 edges *inside* the silhouette (:func:`image_edges`, merged by
 :func:`observe_frame`): an arm in front of the torso has no outline in the mask,
-but it has one in the image. Not in the paper (docs/tuning.md, "Image edges inside
-the silhouette, with the compass search").
+but it has one in the image. Not in the paper, and off by default
+(``ObserveParams.inner_edges``; docs/tuning.md, "Compass variants, and what the
+silhouettes cannot tell").
 
 Cameras of one rig may differ in image size. :func:`observe_frame` then takes
 a list of V masks ``(H_v, W_v)``, computes each view's maps at its own size and
@@ -142,9 +143,10 @@ def edge_map(
 
 
 def _fill_edge_maps(masks: np.ndarray, out: np.ndarray, ksize: int, sigma: float, normalise: bool,
-                    inner: np.ndarray | None = None) -> None:
+                    inner: list | None = None) -> None:
     """Write the edge maps of ``masks (V, H, W)`` bool into ``out (V, H, W)`` float32, zeros outside each box;
-    with ``inner (V, H, W)`` bool image edges (``None`` for a view without), those inside the silhouette too."""
+    with ``inner``, V arrays ``(H, W)`` bool of image edges (None for a view without), those inside the
+    silhouette too."""
     scale = edge_normaliser(ksize, sigma) if normalise else None
     for v in range(masks.shape[0]):  # one view at a time, each on its own box
         box = _edge_box(masks[v], ksize)
