@@ -24,21 +24,13 @@ import numpy as np
 from _common import machine
 from markerless.body import joint_positions
 from markerless.body.fit import fit_pose
-from markerless.config import TrackConfig
-from markerless.io.joints_csv import read_joints_csv
-from markerless.io.run import load_run
-from markerless.io.sequence import open_sequence
 from markerless.joints import JOINT_NAMES
-from markerless.likelihood import make_likelihood
-from markerless.observe import iter_observations
-from markerless.scene import read_plates
+from search_gap import run_against_truth
 
 
 def dof_gap(out: Path, seq_path: Path, dofs: list[str], part: str, joint: str, every: int) -> list[str]:
     """The table's rows: per scored frame, the angles, the three states' log-likelihoods and the joint's errors."""
-    run = load_run(out)
-    config, _ = TrackConfig.from_toml(out / "run.toml")
-    seq = open_sequence(seq_path)
+    run, likelihood, truth, frames = run_against_truth(out, seq_path)
     model = run.model
     unknown = [d for d in dofs if d not in model.dof_names] + ([part] if part not in model.part_names else []) + (
         [joint] if joint not in JOINT_NAMES else [])
@@ -46,12 +38,6 @@ def dof_gap(out: Path, seq_path: Path, dofs: list[str], part: str, joint: str, e
         raise SystemExit(f"unknown degrees of freedom, part or joint {unknown}: the model has {list(model.dof_names)}, "
                          f"parts {list(model.part_names)}, joints {list(JOINT_NAMES)}")
     index, k, j = [model.dof_names.index(d) for d in dofs], model.part_names.index(part), JOINT_NAMES.index(joint)
-    likelihood = make_likelihood(config.likelihood, model, seq.rig.subset(list(run.views)),
-                                 config.likelihood_settings, config.device)
-    gt_frames, truth = read_joints_csv(seq_path / "groundtruth.csv")
-    truth = truth[np.searchsorted(gt_frames, run.frames)]  # (F, J, 3)
-    frames = iter_observations(seq, config.observe_params, list(run.views), int(run.frames[0]),
-                               int(run.frames[-1]) + 1, read_plates(out))
     rows = []
     for i, (f, obs) in enumerate(frames):
         if i % every:

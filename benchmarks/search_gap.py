@@ -14,6 +14,7 @@ the search, not the likelihood, is short (docs/tuning.md, "A compass search afte
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -23,29 +24,36 @@ from markerless.body import joint_positions
 from markerless.body.fit import fit_pose
 from markerless.config import TrackConfig
 from markerless.io.joints_csv import read_joints_csv
-from markerless.io.run import load_run
+from markerless.io.run import TrackedRun, load_run
 from markerless.io.sequence import open_sequence
-from markerless.likelihood import make_likelihood
+from markerless.likelihood import EdgeRegionLikelihood, make_likelihood
 from markerless.observe import iter_observations
 from markerless.scene import read_plates
 
 
-def search_gap(out: Path, seq_path: Path) -> tuple[float, np.ndarray, np.ndarray]:
-    """(fit residual mm, per-frame 3D error (F,) mm, per-frame log-likelihood of the truth minus the estimate's (F,))."""
+def run_against_truth(out: Path, seq_path: Path) -> tuple[TrackedRun, EdgeRegionLikelihood, np.ndarray, Iterator]:
+    """A finished run, its own likelihood, the true joints of its frames ``(F, J, 3)`` and its frames'
+    observations, as the run saw them (its observation settings and learnt plates): ``(f, Observation)``."""
     run = load_run(out)
     config, _ = TrackConfig.from_toml(out / "run.toml")
     seq = open_sequence(seq_path)
-    views, model = list(run.views), run.model
-    rig = seq.rig.subset(views)
-    likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
+    views = list(run.views)
+    likelihood = make_likelihood(config.likelihood, run.model, seq.rig.subset(views), config.likelihood_settings,
+                                 config.device)
     gt_frames, truth = read_joints_csv(seq_path / "groundtruth.csv")
-    truth = truth[np.searchsorted(gt_frames, run.frames)]  # (F, J, 3)
+    frames = iter_observations(seq, config.observe_params, views, int(run.frames[0]), int(run.frames[-1]) + 1,
+                               read_plates(out))
+    return run, likelihood, truth[np.searchsorted(gt_frames, run.frames)], frames
+
+
+def search_gap(out: Path, seq_path: Path) -> tuple[float, np.ndarray, np.ndarray]:
+    """(fit residual mm, per-frame 3D error (F,) mm, per-frame log-likelihood of the truth minus the estimate's (F,))."""
+    run, likelihood, truth, frames = run_against_truth(out, seq_path)
+    model = run.model
     at_truth = np.stack([fit_pose(model, truth[i], run.states[i]) for i in range(run.n_frames)])  # (F, D)
     residual = float(np.linalg.norm(joint_positions(model, at_truth) - truth, axis=2).mean())
     error = np.linalg.norm(joint_positions(model, run.states) - truth, axis=2).mean(axis=1)
     gap = np.empty(run.n_frames)
-    frames = iter_observations(seq, config.observe_params, views, int(run.frames[0]), int(run.frames[-1]) + 1,
-                               read_plates(out))
     for i, (_, obs) in enumerate(frames):
         estimate, true = likelihood(np.stack([run.states[i], at_truth[i]]), obs).total
         gap[i] = true - estimate

@@ -523,6 +523,6 @@ def test_a_damaged_image_beside_its_mask_is_warned_of_and_recorded(tmp_path: Pat
                         "but the calibration says 64x48; its mask is used, so the frame is kept"]
     with warnings.catch_warnings():  # the same check, with the images it decoded handed on
         warnings.simplefilter("ignore", SequenceWarning)
-        images = {f: i for f, _, i in seq.iter_checked_masks()}
+        images = {f: i for f, _, i in seq.iter_checked_masks(colour=True)}
     assert [i is None for f in range(3) for i in images[f]] == [False, False, False, True, True, False]
     np.testing.assert_array_equal(images[0][0], cv2.imread(str(root / "images" / "C1" / "000000.png")))

@@ -406,9 +406,9 @@ class HierarchicalParticleFilter(ParticleSetFilter):
     whose row 0 is the previous round's estimate); ``tried_particles (T, D)`` and
     ``tried_log_likelihood (T,)``: every fine round's particles, the limb search's draws and
     the compass searches' probes (T ≤ M + 2D · (descent_rounds + coarse_descent_rounds)), with
-    their totals; ``chosen
-    (K,)`` the fine candidate that gave each part its degrees of freedom (for "tree": in that
-    part's depth pass; for "greedy": -1 where the part kept its starting value); ``n_evaluations_tree ()`` (the extra evaluations of "tree" or "greedy");
+    their totals; ``chosen (K,)`` the fine candidate that gave each part its degrees of freedom
+    (for "tree": in that part's depth pass; for "greedy": -1 where the part kept its starting
+    value); ``n_evaluations_tree ()`` (the extra evaluations of "tree" or "greedy");
     ``limb_search_gain ()`` the log-likelihood the limb search added (0 without one);
     ``descent_gain ()`` the log-likelihood the compass search after the aggregation added (0
     without one).

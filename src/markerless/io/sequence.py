@@ -523,10 +523,10 @@ class Sequence:
             True on the person; a list of V ``(H_v, W_v)`` arrays when the
             cameras differ in image size.
         """
-        checked = [c for c in self._select(cameras) if c.images] if check_images else []
-        for f, masks in self._iterate(cameras, start, stop, masks=True):
-            for c in checked:
-                self._check_image(c, f)
+        if not check_images:
+            yield from self._iterate(cameras, start, stop, masks=True)
+            return
+        for f, masks, _ in self.iter_checked_masks(cameras, start, stop):
             yield f, masks
 
     def iter_checked_masks(
@@ -534,11 +534,9 @@ class Sequence:
         cameras: SequenceOf[str] | None = None,
         start: int = 0,
         stop: int | None = None,
+        colour: bool = False,
     ) -> Iterator[tuple[int, np.ndarray, list[np.ndarray | None]]]:
         """Stream precomputed masks like :meth:`iter_masks` with ``check_images``, and the images checked.
-
-        The images are decoded in colour here (in grey levels by :meth:`iter_masks`), for a user of
-        the images themselves (:func:`markerless.observe.iter_observations`'s image edges).
 
         Yields
         ------
@@ -546,14 +544,15 @@ class Sequence:
             Frame number.
         masks : (V, H, W) bool
             As :meth:`iter_masks`.
-        images : V arrays (H_v, W_v, 3) uint8 or None
-            Each camera's BGR image of the frame; None where the camera has a
-            video (not decoded) or the image is damaged (warned of and recorded
-            in :attr:`damaged`).
+        images : V arrays (H_v, W_v) uint8, or (H_v, W_v, 3) BGR with ``colour``, or None
+            Each camera's image of the frame, decoded in grey levels (enough to check it) or in
+            colour (for a user of the image itself: :func:`markerless.observe.iter_observations`'s
+            image edges); None where the camera has a video (not decoded) or the image is
+            damaged (warned of and recorded in :attr:`damaged`).
         """
         selected = self._select(cameras)
         for f, masks in self._iterate(cameras, start, stop, masks=True):
-            yield f, masks, [self._check_image(c, f, colour=True) if c.images else None for c in selected]
+            yield f, masks, [self._check_image(c, f, colour) if c.images else None for c in selected]
 
     def _check_image(self, c: CameraFiles, frame: int, colour: bool = False) -> np.ndarray | None:
         """Decode one image that the masks stand in for (in grey levels, or BGR with ``colour``); warn of, and

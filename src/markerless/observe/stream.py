@@ -145,16 +145,13 @@ def iter_observations(
                    else MogForeground(params.mog) for n in from_images}
     stop = sequence.n_frames if stop is None else stop
 
-    mask_stream = None
-    if from_masks:  # the images beside the masks are checked; in colour where their edges are wanted too
-        mask_stream = (sequence.iter_checked_masks(from_masks, start, stop) if params.inner_edges else
-                       ((f, masks, [None] * len(from_masks))
-                        for f, masks in sequence.iter_masks(from_masks, start, stop, check_images=True)))
+    # the images beside the masks are checked; decoded in colour where their edges are wanted
+    mask_stream = sequence.iter_checked_masks(from_masks, start, stop, params.inner_edges) if from_masks else None
     image_stream = sequence.iter_frames(from_images, start, stop) if from_images else None
     try:
         for f in range(start, stop):
             views: dict[str, np.ndarray] = {}
-            images: dict[str, np.ndarray | None] = {}  # BGR, where decoded
+            images: dict[str, np.ndarray | None] = {}  # as decoded: BGR, or grey beside masks without inner_edges
             if mask_stream is not None:
                 item = next(mask_stream, None)
                 if item is None:
