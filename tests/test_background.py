@@ -16,7 +16,7 @@ from markerless.observe import (
     sample_frames,
     temporal_median,
 )
-from markerless.outline import model_regions, render_silhouettes
+from markerless.outline import model_regions, region_radii, render_silhouettes
 
 H, W = 60, 80
 
@@ -135,6 +135,31 @@ def test_keep_touching_keeps_whole_components_near_the_region() -> None:
     assert keep_touching(empty, region) is empty
 
 
+def test_keep_touching_a_grown_region_is_keep_touching_its_dilation() -> None:
+    """The radius grows the region only around components that miss it, with the same result."""
+    import cv2
+
+    from markerless.observe import grow
+
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        h, w = rng.integers(20, 120, 2)
+        specks = rng.random((h, w)) < rng.uniform(0.001, 0.05)
+        mask = cv2.dilate(specks.view(np.uint8), np.ones((int(rng.integers(1, 4)),) * 2, np.uint8)) > 0
+        region = np.zeros((h, w), bool)
+        y, x = rng.integers(0, h), rng.integers(0, w)
+        region[y:y + rng.integers(1, 30), x:x + rng.integers(1, 30)] = True
+        radius = int(rng.integers(0, 25))
+        grown, near = keep_touching(mask, grow(region, radius)), keep_touching(mask, region, radius)
+        np.testing.assert_array_equal(near, grown)
+        assert (near is mask) == (grown is mask)
+    dot = np.zeros((H, W), bool)
+    dot[30, 40] = True  # one pixel grows into the disc itself
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7)) > 0
+    np.testing.assert_array_equal(grow(dot, 3)[27:34, 37:44], disc)
+    assert grow(dot, 3).sum() == disc.sum() and grow(dot, 0) is dot
+
+
 def test_keep_near_drops_a_second_person_and_remakes_the_maps() -> None:
     model, rig = load_preset("default"), default_rig(2)
     state = model.rest_state()
@@ -147,8 +172,10 @@ def test_keep_near_drops_a_second_person_and_remakes_the_maps() -> None:
     kept = keep_near(observe_frame(other), regions)
     np.testing.assert_array_equal(kept.masks, person)
     np.testing.assert_array_equal(kept.edges, observe_frame(person).edges)
+    radii = region_radii(person, 0.1)
+    np.testing.assert_array_equal(keep_near(observe_frame(other), person, radii=radii).masks, person)
     same = observe_frame(person)
-    assert keep_near(same, regions) is same
+    assert keep_near(same, regions) is same and keep_near(same, person, radii=radii) is same
 
 
 def test_a_camera_whose_plate_cannot_be_learnt_falls_back_on_mog_with_a_warning(tmp_path) -> None:

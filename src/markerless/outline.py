@@ -35,6 +35,7 @@ import numpy as np
 
 from markerless.body import BodyModel, part_poses
 from markerless.cameras import Rig, camera_to_pixels
+from markerless.observe.foreground import grow
 
 
 @dataclass(frozen=True)
@@ -198,19 +199,20 @@ def model_regions(model: BodyModel, state: np.ndarray, rig: Rig, margin: float,
     """Where the person can be, near the model in pose ``state``: its silhouettes, dilated.
 
     state (D,) -> (V, H, W) bool as :func:`render_silhouettes`, each view's silhouette
-    grown by ``margin`` times its own height in pixels (at least 1 pixel; a view
-    without silhouette stays empty). The observation stage keeps only the foreground
-    near it (:func:`markerless.observe.keep_near`), so that another person or a
-    moving object elsewhere in a view does not pull the track.
+    grown by :func:`region_radii` (``margin`` times its own height; a view without
+    silhouette stays empty).
     """
     masks = render_silhouettes(model, state, rig, layout)
-    _, H, W = masks.shape
-    for v, mask in enumerate(masks):  # V views, one dilation each, on the silhouette's box grown by r
-        x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
-        if h == 0:
-            continue
-        r = max(1, int(np.ceil(margin * h)))
-        box = slice(max(y - r, 0), min(y + h + r, H)), slice(max(x - r, 0), min(x + w + r, W))
-        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-        mask[box] = cv2.dilate(np.ascontiguousarray(mask[box]).view(np.uint8), disc) > 0
-    return masks
+    return np.stack([grow(m, r) for m, r in zip(masks, region_radii(masks, margin).tolist())])
+
+
+def region_radii(masks: np.ndarray, margin: float) -> np.ndarray:
+    """(V, H, W) bool silhouettes -> (V,) int: ``margin`` times each one's height in pixels, rounded up.
+
+    At least 1 pixel; 0 for a view without silhouette. :func:`model_regions` grows
+    the silhouettes by these radii, and the observation stage keeps only the
+    foreground within them (:func:`markerless.observe.keep_near`), so that another
+    person or a moving object elsewhere in a view does not pull the track.
+    """
+    height = np.array([cv2.boundingRect(m.view(np.uint8))[3] for m in masks], dtype=np.int64)  # (V,)
+    return np.where(height > 0, np.maximum(1, np.ceil(margin * height)), 0).astype(np.int64)

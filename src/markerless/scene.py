@@ -46,7 +46,7 @@ from markerless.likelihood import FrameScore, make_likelihood
 from markerless.observe import (
     BackgroundParams, Observation, keep_near, learn_plate, mask_source, iter_observations, prefetch, sample_frames,
 )
-from markerless.outline import model_regions
+from markerless.outline import model_regions, region_radii, render_silhouettes
 
 __all__ = ["PLATES", "learn_plates", "near_model", "read_plates"]
 
@@ -65,7 +65,8 @@ def near_model(obs: Observation, model: BodyModel, state: np.ndarray, rig: Rig, 
     """``obs`` with only the foreground near ``state (D,)``'s projection (setting ``near_model``; 0: ``obs``)."""
     if config.near_model <= 0:
         return obs
-    return keep_near(obs, model_regions(model, state, rig, config.near_model), config.observe_params)
+    silhouettes = render_silhouettes(model, state, rig)  # (V, H, W)
+    return keep_near(obs, silhouettes, config.observe_params, region_radii(silhouettes, config.near_model))
 
 
 def _frame_range(sequence: Sequence, config: TrackConfig) -> tuple[int, int]:

@@ -66,6 +66,7 @@ __all__ = [
     "estimate_gain",
     "fill_holes",
     "foreground_mask",
+    "grow",
     "keep_largest_components",
     "keep_touching",
     "mask_iou",
@@ -148,14 +149,42 @@ def keep_largest_components(
     return keep[labels]
 
 
-def keep_touching(mask: np.ndarray, region: np.ndarray) -> np.ndarray:
+def grow(mask: np.ndarray, radius: int) -> np.ndarray:
+    """``mask (H, W) bool`` dilated by OpenCV's elliptical disc of ``radius`` pixels.
+
+    The dilation runs on the mask's bounding box grown by the radius, where all
+    of it lies (a copy; ``radius`` 0 or an empty mask: the mask itself).
+    """
+    x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
+    if h == 0 or radius <= 0:
+        return mask
+    H, W = mask.shape
+    box = slice(max(y - radius, 0), min(y + h + radius, H)), slice(max(x - radius, 0), min(x + w + radius, W))
+    out = mask.copy()
+    out[box] = cv2.dilate(np.ascontiguousarray(mask[box]).view(np.uint8), _disc(radius)) > 0
+    return out
+
+
+def _disc(radius: int) -> np.ndarray:
+    """OpenCV's elliptical structuring element, ``(2r + 1, 2r + 1)`` uint8, symmetric about its centre."""
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def keep_touching(mask: np.ndarray, region: np.ndarray, radius: int = 0) -> np.ndarray:
     """Keep the 8-connected components of a mask that touch a region, whole.
 
     Parameters
     ----------
     mask : (H, W) bool
     region : (H, W) bool
-        Where the wanted object may be (e.g. near the tracked body's projection).
+        Where the wanted object may be (e.g. the tracked body's projection).
+    radius:
+        The region counts as grown by this many pixels (:func:`grow`). The result
+        is that of ``keep_touching(mask, grow(region, radius))``, but the growing is
+        done only around the components that do not overlap the region itself:
+        a component within ``radius`` of it, dilated, is tested against it (the disc
+        is symmetric), one component at a time, on the component's box grown by
+        the radius.
 
     Returns
     -------
@@ -166,15 +195,43 @@ def keep_touching(mask: np.ndarray, region: np.ndarray) -> np.ndarray:
     box = _foreground_box(mask.view(np.uint8))
     if box is None:
         return mask
-    n, labels = cv2.connectedComponents(mask[box].view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask[box].view(np.uint8), connectivity=8,
+                                                          ltype=cv2.CV_32S)
     keep = np.zeros(n, dtype=bool)
     keep[labels[region[box]]] = True
     keep[0] = False  # the background
+    if radius > 0 and not keep[1:].all():
+        _keep_within(keep, labels, stats, (box[0].start, box[1].start), region, radius)
     if not keep.any() or keep[1:].all():
         return mask
     out = np.zeros_like(mask)
     out[box] = keep[labels]
     return out
+
+
+def _keep_within(keep: np.ndarray, labels: np.ndarray, stats: np.ndarray, corner: tuple[int, int],
+                 region: np.ndarray, radius: int) -> None:
+    """Set ``keep[c]`` for each component ``c`` not yet kept that lies within ``radius`` of ``region``.
+
+    ``labels (h, w)`` and ``stats (n, 5)`` as ``cv2.connectedComponentsWithStats``
+    gives them for the mask's box, whose top-left pixel is ``corner`` (row, column)
+    of the image; ``region (H, W)`` bool, the whole image. A component whose box,
+    grown by the radius, holds none of the region's box is skipped without dilating.
+    """
+    H, W = region.shape
+    rx, ry, rw, rh = cv2.boundingRect(region.view(np.uint8))
+    x0, y0 = stats[:, 0] + corner[1] - radius, stats[:, 1] + corner[0] - radius  # (n,) in the image
+    x1, y1 = x0 + stats[:, 2] + 2 * radius, y0 + stats[:, 3] + 2 * radius
+    near = (x0 < rx + rw) & (x1 > rx) & (y0 < ry + rh) & (y1 > ry) & ~keep
+    near[0] = False
+    disc = _disc(radius)
+    for c in np.flatnonzero(near):  # the few components by the body that miss its projection
+        rows, cols = slice(max(y0[c], 0), min(y1[c], H)), slice(max(x0[c], 0), min(x1[c], W))
+        left, top, width, height = stats[c, :4]  # the component's own box, in the mask's box
+        own = np.zeros((rows.stop - rows.start, cols.stop - cols.start), np.uint8)
+        r, q = top + corner[0] - rows.start, left + corner[1] - cols.start  # ... and in the window
+        own[r:r + height, q:q + width] = labels[top:top + height, left:left + width] == c
+        keep[c] = bool((cv2.dilate(own, disc).view(bool) & region[rows, cols]).any())
 
 
 def fill_holes(mask: np.ndarray, max_hole_ratio: float | None = None) -> np.ndarray:

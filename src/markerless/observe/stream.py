@@ -78,17 +78,21 @@ def mask_source(sequence: Sequence, camera: str) -> Literal["masks", "background
     return "mog"
 
 
-def keep_near(obs: Observation, regions: np.ndarray, params: ObserveParams = ObserveParams()) -> Observation:
+def keep_near(obs: Observation, regions: np.ndarray, params: ObserveParams = ObserveParams(),
+              radii: np.ndarray | None = None) -> Observation:
     """The observation with only the foreground components that touch ``regions``, in each view.
 
-    regions (V, H, W) bool: where the person can be, e.g. the tracked body's dilated
-    projection (:func:`markerless.outline.model_regions`). Each view keeps the
-    components of its mask that touch its region
-    (:func:`~markerless.observe.foreground.keep_touching`), and its maps are made again
-    from what is kept; the observation itself is returned when nothing is dropped.
+    regions (V, H, W) bool: where the person can be, e.g. the tracked body's
+    projection (:func:`markerless.outline.render_silhouettes`), each grown by its
+    view's entry of ``radii (V,)`` int pixels (:func:`markerless.outline.region_radii`;
+    None: as given). Each view keeps the components of its mask that touch its
+    region (:func:`~markerless.observe.foreground.keep_touching`), and its maps are
+    made again from what is kept; the observation itself is returned when nothing
+    is dropped.
     """
     own = [obs.view_mask(v) for v in range(obs.n_views)]
-    kept = [keep_touching(m, regions[v, : m.shape[0], : m.shape[1]]) for v, m in enumerate(own)]
+    radius = [0] * obs.n_views if radii is None else np.asarray(radii).tolist()
+    kept = [keep_touching(m, regions[v, : m.shape[0], : m.shape[1]], radius[v]) for v, m in enumerate(own)]
     if all(k is m for k, m in zip(kept, own)):  # keep_touching hands back what it leaves alone
         return obs
     return observe_frame(kept, params.edge_ksize, params.edge_sigma, params.region_blur, obs.image_edges)
