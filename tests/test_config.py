@@ -25,7 +25,7 @@ CHANGED = TrackConfig(coarse=11, fine=40, particles=7, layers=2, aggregation="tr
                       fine_scale=1.2, grid_scale=0.9, feedback=False, fine_rounds=2, fine_shrink=0.5, explore=0.2,
                       explore_first=False, explore_limbs=("l_uarm",), explore_limb_share=0.3,
                       search_limbs=("r_uarm",), limb_search=0.25, search_margin=0.7, descent_rounds=4,
-                      coarse_descent_rounds=2)
+                      coarse_descent_rounds=2, descent_hold=False)
 
 
 def test_every_setting_is_declared_with_help():
@@ -42,7 +42,7 @@ def test_hpf_settings_come_from_the_config():
                             aggregation="tree", fine_rounds=2, fine_shrink=0.5, feedback=False, explore=0.2,
                             explore_first=False, explore_limbs=("l_uarm",), explore_limb_share=0.3,
                             search_limbs=("r_uarm",), limb_search=0.25, search_margin=0.7, descent_rounds=4,
-                            coarse_descent_rounds=2)
+                            coarse_descent_rounds=2, descent_hold=False)
 
 
 def test_the_limb_search_needs_enough_views():

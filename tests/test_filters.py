@@ -28,7 +28,8 @@ from markerless.filters import (
 from markerless.filters.annealing import survival_rate
 from markerless.body import joint_positions, part_poses
 from markerless.body.kinematics import segment_endpoints
-from markerless.filters.hpf import aggregate_paper, aggregation_depths, compass_search, limb_masks, part_depths
+from markerless.filters.hpf import (HELD_JOINTS, HeldMoves, aggregate_paper, aggregation_depths, compass_search,
+                                    limb_masks, part_depths)
 from markerless.joints import JOINT_NAMES
 
 
@@ -392,6 +393,50 @@ def test_compass_search_climbs_one_degree_of_freedom_at_a_time_and_counts_its_ev
     # clipped to the limits
     x3, _, _ = compass_search(score, x0, l0, np.ones(3), lower, np.array([1.0, 10.0, 10.0]), rounds=40)
     assert x3[0] == pytest.approx(1.0)
+
+
+def test_held_root_moves_keep_the_ends_of_the_chains_in_place():
+    """A root step that holds the limbs: the head, wrists and ankles stay; the torso moves as with the plain step."""
+    for name in ("default", "spine"):
+        model = load_preset(name)
+        x = model.rest_state()
+        x[model.dof_index("root_tz")] = 950.0
+        for dof in ("l_elbow_flex", "r_elbow_flex", "l_knee_flex", "r_knee_flex"):
+            x[model.dof_index(dof)] = 0.5
+        step = np.where(model.is_rotation, 0.02, 10.0)  # (D,)
+        moves = HeldMoves.of(model)
+        rows = moves(x, step)  # (D, D)
+        root = moves.root
+        assert root.tolist() == [model.dof_index(n) for n in model.dof_names if n.startswith("root_")]
+        others = np.setdiff1d(np.arange(model.D), root)
+        np.testing.assert_array_equal(rows[others], np.diag(step)[others])  # the other rows: their own steps
+        np.testing.assert_array_equal(np.diag(rows), step)
+        trunk = np.setdiff1d(others, moves.limbs)  # a spine moves only by its own steps
+        assert (rows[np.ix_(root, trunk)] == 0).all() and (len(trunk) == 0) == (name == "default")
+        limb_ends = [JOINT_NAMES.index(n) for n in HELD_JOINTS if n != "head"]
+        head, torso = JOINT_NAMES.index("head"), [JOINT_NAMES.index(n) for n in ("pelvis", "neck")]
+        at = joint_positions(model, x[None])[0]
+        for d in root:
+            held = np.linalg.norm(joint_positions(model, (x + rows[d])[None])[0] - at, axis=1)  # (J,) mm
+            plain = np.linalg.norm(joint_positions(model, (x + np.diag(step)[d])[None])[0] - at, axis=1)
+            assert held[limb_ends].max() < 0.2 * plain[limb_ends].max()  # bent elbows and knees take it up
+            assert held[head] <= plain[head] + 1e-6  # a neck cannot lengthen: the head follows a lift
+            np.testing.assert_allclose(held[torso], plain[torso], atol=1e-6)  # the torso moves alike
+
+
+def test_compass_search_along_given_moves():
+    """With moves, step d is row d of moves(x, step): diagonal rows are the plain search."""
+    target = np.array([1.0, -2.0, 0.5])
+    score = lambda X: -np.sum((X - target) ** 2, axis=1)  # noqa: E731
+    x0, lower, upper = np.zeros(3), np.full(3, -10.0), np.full(3, 10.0)
+    plain = compass_search(score, x0, float(score(x0[None])[0]), np.ones(3), lower, upper, rounds=5)
+    diag = compass_search(score, x0, float(score(x0[None])[0]), np.ones(3), lower, upper, rounds=5,
+                          moves=lambda x, step: np.diag(step))
+    np.testing.assert_array_equal(plain[0], diag[0])
+    assert plain[1:] == diag[1:]
+    turned = lambda x, step: np.array([[1.0, 1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 0.0, 1.0]]) * step[:, None]  # noqa: E731
+    x, lx, _ = compass_search(score, x0, float(score(x0[None])[0]), np.ones(3), lower, upper, 40, moves=turned)
+    np.testing.assert_allclose(x, target, atol=0.05)
 
 
 def test_hpf_compass_search_never_lowers_the_estimate_and_is_counted():

@@ -29,7 +29,8 @@ run.toml and ``--sweep my_gain=1,2`` in a batch all work and are checked alike.
 The defaults are not the paper's Algorithm 1. They (N = 200 and M = 450,
 greedy aggregation, feedback, 3 fine rounds with fine_scale 1.5, A = 0,
 noise_scale 2, explore 0.4 in the first round, limb_search 0.4, a round of the
-compass search on the coarse estimate and 2 after the aggregation, a 13-pixel
+compass search on the coarse estimate and 2 after the aggregation, its root steps
+holding the limbs' ends, a 13-pixel
 gradient map) were chosen in docs/tuning.md
 (``benchmarks/tune.py``); the paper's algorithm is N = 300 and M = 500,
 aggregation "paper", feedback false, 1 fine round, fine_scale 1, A = 0.2,
@@ -143,6 +144,9 @@ class TrackConfig:
     coarse_descent_rounds: int = setting(1, _HPF + "rounds of the same compass search on the coarse estimate, "
                                          "before the fine level (paper: 0).", NON_NEGATIVE,
                                          cli="--coarse-descent-rounds", before=0)
+    descent_hold: bool = setting(True, _HPF + "the compass searches step the root with the limbs' angles that hold "
+                                 "the head, wrists and ankles in place (paper: no).",
+                                 cli="--descent-hold/--no-descent-hold", before=False)
     search_min_views: int = setting(3, _HPF + "the fewest views with which the limb search runs (with fewer, a "
                                     "wrong limb lies inside every silhouette too often: docs/tuning.md).", COUNT)
     views: tuple[str, ...] = setting((), "Cameras to use, e.g. C1,C2 (default: all).", CAMERA_NAMES, cli="--views")
@@ -379,7 +383,7 @@ def hpf_settings(config: TrackConfig, n_views: int) -> HPFSettings:
         explore_limb_share=config.explore_limb_share, search_limbs=config.search_limbs,
         limb_search=config.limb_search if search else 0.0,
         search_margin=config.search_margin, descent_rounds=config.descent_rounds,
-        coarse_descent_rounds=config.coarse_descent_rounds,
+        coarse_descent_rounds=config.coarse_descent_rounds, descent_hold=config.descent_hold,
     )
 
 

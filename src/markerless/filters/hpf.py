@@ -100,7 +100,9 @@ if TYPE_CHECKING:
 
 __all__ = [
     "AGGREGATIONS",
+    "HELD_JOINTS",
     "HPFSettings",
+    "HeldMoves",
     "HierarchicalParticleFilter",
     "aggregate_paper",
     "aggregation_depths",
@@ -184,6 +186,10 @@ class HPFSettings:
         Not in the paper (default 0: none): rounds of the same compass search on the
         coarse estimate X̂_c before the fine level samples around it (docs/tuning.md,
         "Compass variants, and what the silhouettes cannot tell").
+    descent_hold:
+        Not in the paper (default False): both compass searches step the root with
+        the limbs' angles that hold the head, wrists and ankles in place
+        (:class:`HeldMoves`; docs/tuning.md, "Root steps that hold the limbs").
     """
 
     n_coarse: int = setting(300, rule=COUNT)
@@ -208,6 +214,7 @@ class HPFSettings:
     descent_rounds: int = setting(0, rule=NON_NEGATIVE)
     descent_step: float = setting(1.0, rule=POSITIVE)
     coarse_descent_rounds: int = setting(0, rule=NON_NEGATIVE)
+    descent_hold: bool = setting(False)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -271,7 +278,7 @@ def aggregate_paper(y: NDArray[np.float64], parts: NDArray[np.float64], part_of_
 
 def compass_search(score_batch, x: NDArray[np.float64], lx: float, step: NDArray[np.float64],
                    lower: NDArray[np.float64], upper: NDArray[np.float64], rounds: int,
-                   tried: list | None = None) -> tuple[NDArray[np.float64], float, int]:
+                   tried: list | None = None, moves=None) -> tuple[NDArray[np.float64], float, int]:
     """A compass search (coordinate pattern search) that climbs the log-likelihood from ``x``.
 
     Not in the paper; the local layer of Gall et al.'s global-then-local
@@ -279,7 +286,8 @@ def compass_search(score_batch, x: NDArray[np.float64], lx: float, step: NDArray
     by ±step_d (one batch), then moves by every improving step at once if that
     scores higher still (one more evaluation), else by the best single step; where
     no step improves, all steps are halved (Kolda, Lewis & Torczon 2003, §3.1). The
-    result never scores below ``lx``.
+    result never scores below ``lx``. With ``moves``, step d is row d of
+    ``moves(x, step)`` instead of step_d along d alone (:class:`HeldMoves`).
 
     Parameters
     ----------
@@ -295,6 +303,8 @@ def compass_search(score_batch, x: NDArray[np.float64], lx: float, step: NDArray
         How many rounds.
     tried:
         If given, each round's probes ``(2D, D)`` and their log-likelihoods ``(2D,)`` are appended.
+    moves:
+        ``(x (D,), step (D,)) -> (D, D)``, each round's D moves (default: ``np.diag(step)``).
 
     Returns
     -------
@@ -302,8 +312,8 @@ def compass_search(score_batch, x: NDArray[np.float64], lx: float, step: NDArray
     """
     D, n_eval = len(x), 0
     for _ in range(rounds):
-        moves = np.diag(step)  # (D, D)
-        cand = np.clip(np.concatenate([x + moves, x - moves]), lower, upper)  # (2D, D)
+        rows = np.diag(step) if moves is None else moves(x, step)  # (D, D) row d: step d
+        cand = np.clip(np.concatenate([x + rows, x - rows]), lower, upper)  # (2D, D)
         total = score_batch(cand)
         n_eval += 2 * D
         if tried is not None:
@@ -316,13 +326,75 @@ def compass_search(score_batch, x: NDArray[np.float64], lx: float, step: NDArray
             continue
         x_b, l_b = cand[b], float(total[b])
         if better.sum() > 1:  # every improving step together
-            together = np.clip(x + np.where(up >= down, step, -step) * better, lower, upper)
+            together = np.clip(x + (np.where(up >= down, 1.0, -1.0) * better) @ rows, lower, upper)
             l_t = float(score_batch(together[None])[0])
             n_eval += 1
             if l_t >= l_b:
                 x_b, l_b = together, l_t
         x, lx = x_b, l_b
     return x.copy(), lx, n_eval
+
+
+HELD_JOINTS = ("head", "l_wrist", "r_wrist", "l_ankle", "r_ankle")
+"""The ends of the body's chains, which the compass search's root steps hold in place (``descent_hold``)."""
+
+
+@dataclass(frozen=True)
+class HeldMoves:
+    """The compass search's moves, the root's steps holding the ends of the chains (``descent_hold``).
+
+    Not in the paper. A step of the root alone moves every part with it, off its
+    silhouette, so where the torso is wrong and the limbs lie on their silhouettes no
+    step of one degree of freedom can mend the torso (docs/tuning.md, "The mismatch
+    term and coupled limb moves"). Here each root degree of freedom d steps together
+    with the limbs' angles that keep the head, wrists and ankles (:data:`HELD_JOINTS`)
+    where they are, to first order:
+
+        u_d = s_d (e_d − J_L⁺ J_d),
+
+    with J ``(3E, D)`` the Jacobian of the E held joints' positions at x (forward
+    differences of the kinematics), J_d its column d, J_L its columns of the limbs'
+    degrees of freedom and ⁺ the pseudo-inverse (the least change of the limbs' angles).
+    A limb's degrees of freedom are those of the parts that carry one held joint or
+    none (head, arms, legs); the trunk's (the parts that carry several: the torso, a
+    spine) move only by their own steps. The other rows are ``s_d e_d``, as without.
+
+    Build with :meth:`of`; call as ``moves(x (D,), step (D,)) -> (D, D)``.
+    """
+
+    model: BodyModel
+    root: NDArray[np.int64]  # (R,) the root part's degrees of freedom
+    limbs: NDArray[np.int64]  # (L,) the limbs' degrees of freedom
+    ends: NDArray[np.int64]  # (E,) the held joints
+    h: NDArray[np.float64]  # (D,) the forward differences' steps: 1e-4 rad, 1e-2 mm
+
+    @classmethod
+    def of(cls, model: BodyModel) -> HeldMoves:
+        from markerless.joints import JOINT_NAMES
+
+        ends = np.array([JOINT_NAMES.index(n) for n in HELD_JOINTS], dtype=np.int64)  # (E,)
+        parents, part_of_dof = np.asarray(model.parents), np.asarray(model.part_of_dof)
+        carried = np.zeros(model.K, dtype=np.int64)  # (K,) held joints carried by each part or below it
+        for j in ends:
+            k = model.joint_parts[j]
+            while k >= 0:
+                carried[k] += 1
+                k = parents[k]
+        root = int(np.flatnonzero(parents < 0)[0])
+        return cls(model, np.flatnonzero(part_of_dof == root), np.flatnonzero(carried[part_of_dof] <= 1), ends,
+                   np.where(model.is_rotation, 1e-4, 1e-2))
+
+    def __call__(self, x: NDArray[np.float64], step: NDArray[np.float64]) -> NDArray[np.float64]:
+        from markerless.body import joint_positions
+
+        D = len(x)
+        probes = np.concatenate([x[None], x + np.diag(self.h)])  # (D + 1, D)
+        ends = joint_positions(self.model, probes)[:, self.ends].reshape(D + 1, -1)  # (D + 1, 3E)
+        J = ((ends[1:] - ends[0]) / self.h[:, None]).T  # (3E, D)
+        hold = np.linalg.pinv(J[:, self.limbs], rcond=1e-3)  # (L, 3E) J_L⁺
+        rows = np.diag(step)  # (D, D)
+        rows[np.ix_(self.root, self.limbs)] = -(hold @ (J[:, self.root] * step[self.root])).T  # u_d = s_d (e_d − J_L⁺ J_d)
+        return rows
 
 
 def aggregation_depths(model: BodyModel) -> NDArray[np.int64]:
@@ -433,6 +505,7 @@ class HierarchicalParticleFilter(ParticleSetFilter):
         # each limb's first two parts (a one-part limb twice): where _explore_limbs looks
         self.limb_first_parts = np.array([np.resize(np.flatnonzero(p), 2) for p in self.limb_parts],
                                          dtype=np.int64).reshape(-1, 2)  # (L, 2)
+        self.held_moves = HeldMoves.of(model) if self.settings.descent_hold else None  # the compass search's moves
 
     # ------------------------------------------------------------------ step
     def step(self, score: ScoreFn) -> StepResult:
@@ -587,7 +660,8 @@ class HierarchicalParticleFilter(ParticleSetFilter):
                  ) -> tuple[NDArray[np.float64], float, int]:
         """:func:`compass_search` from ``x (D,)`` (log-likelihood ``lx``), steps from ``descent_step`` · δ."""
         return compass_search(lambda X: as_log_weights(self._evaluate(score, X).total), x, lx,
-                              self.settings.descent_step * self.delta, self.lower, self.upper, rounds, tried)
+                              self.settings.descent_step * self.delta, self.lower, self.upper, rounds, tried,
+                              self.held_moves)
 
     def _score_one(self, score: ScoreFn, x: NDArray[np.float64]) -> float:
         """The log-likelihood of one state ``(D,)``."""
