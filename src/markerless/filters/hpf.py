@@ -87,11 +87,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from markerless.body import joint_positions
 from markerless.dynamics import grid_shape, quantise
 from markerless.errors import InputError
 from markerless.filters.base import ParticleSetFilter, StepResult
 from markerless.filters.resampling import RESAMPLERS
 from markerless.filters.weights import as_log_weights, ess
+from markerless.joints import JOINT_NAMES
 from markerless.schema import COUNT, FRACTION, NON_NEGATIVE, PART_NAMES, POSITIVE, check_fields, choices, setting
 from markerless.scoring import ScoreFn, SilhouetteProbe
 
@@ -370,8 +372,6 @@ class HeldMoves:
 
     @classmethod
     def of(cls, model: BodyModel) -> HeldMoves:
-        from markerless.joints import JOINT_NAMES
-
         ends = np.array([JOINT_NAMES.index(n) for n in HELD_JOINTS], dtype=np.int64)  # (E,)
         parents, part_of_dof = np.asarray(model.parents), np.asarray(model.part_of_dof)
         carried = np.zeros(model.K, dtype=np.int64)  # (K,) held joints carried by each part or below it
@@ -385,15 +385,14 @@ class HeldMoves:
                    np.where(model.is_rotation, 1e-4, 1e-2))
 
     def __call__(self, x: NDArray[np.float64], step: NDArray[np.float64]) -> NDArray[np.float64]:
-        from markerless.body import joint_positions
-
         D = len(x)
         probes = np.concatenate([x[None], x + np.diag(self.h)])  # (D + 1, D)
         ends = joint_positions(self.model, probes)[:, self.ends].reshape(D + 1, -1)  # (D + 1, 3E)
         J = ((ends[1:] - ends[0]) / self.h[:, None]).T  # (3E, D)
         hold = np.linalg.pinv(J[:, self.limbs], rcond=1e-3)  # (L, 3E) J_L⁺
         rows = np.diag(step)  # (D, D)
-        rows[np.ix_(self.root, self.limbs)] = -(hold @ (J[:, self.root] * step[self.root])).T  # u_d = s_d (e_d − J_L⁺ J_d)
+        # u_d = s_d (e_d − J_L⁺ J_d) for the root's d
+        rows[np.ix_(self.root, self.limbs)] = -(hold @ (J[:, self.root] * step[self.root])).T
         return rows
 
 
