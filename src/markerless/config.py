@@ -171,10 +171,9 @@ class TrackConfig:
                                      "beside the silhouettes.", POSITIVE)
     edge_ksize: int = setting(ObserveParams.edge_ksize, "The gradient map's Gaussian, odd (paper: 5; 13 tolerates "
                               "the model's shape error, docs/tuning.md).", ODD, before=5)
-    inner_edges: bool = setting(False, "Score the outline also against the image's own edges inside the "
-                                "silhouette, where the image is decoded (an arm in front of the torso; off: it "
-                                "costs the joint spread's correlation with the error, docs/tuning.md).",
-                                cli="--inner-edges/--no-inner-edges")
+    inner_edges: bool = setting(True, "Score the outline also against the image's own edges inside the "
+                                "silhouette, where the image is decoded (an arm in front of the torso; "
+                                "docs/tuning.md).", cli="--inner-edges/--no-inner-edges", before=False)
     background: str = setting(
         "median", "Cameras with neither masks nor a plate: median (a plate learnt from the video, its temporal "
         "median; MOG2 where that is unreliable) or mog (OpenCV's MOG2 from the first frame).",
