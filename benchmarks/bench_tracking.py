@@ -54,7 +54,8 @@ from markerless.threads import ThreadGovernor
 from markerless.track import TrackConfig, track_sequence
 
 PAPER = dict(coarse=300, fine=500, aggregation="paper", explore=0.0, limb_search=0.0, descent_rounds=0,
-             coarse_descent_rounds=0, feedback=False, fine_rounds=1, fine_scale=1.0, A=0.2)  # Algorithm 1, with the paper's N and M
+             coarse_descent_rounds=0, feedback=False, fine_rounds=1, fine_scale=1.0, A=0.2,
+             inner_edges=False)  # Algorithm 1, with the paper's N and M
 FILTERS = {
     "hpf 200+450 (default: greedy, 3 fine rounds, compass search, feedback)": TrackConfig(),
     "hpf 200+450 default, edge-region": TrackConfig(likelihood="edge-region"),

@@ -222,10 +222,11 @@ def limb_search_text(config) -> str:
 
 
 PAPER_RULES = {"aggregation": "paper", "explore": 0.0, "limb_search": 0.0, "descent_rounds": 0,
-               "coarse_descent_rounds": 0, "feedback": False, "fine_rounds": 1, "fine_scale": 1.0, "A": 0.2}
+               "coarse_descent_rounds": 0, "feedback": False, "fine_rounds": 1, "fine_scale": 1.0, "A": 0.2,
+               "inner_edges": False}
 """The hierarchical filter's Algorithm 1 as written: eq. (8) aggregation, no exploration, no limb search, no
-compass search, no feedback, one fine round with D = diag(δ), A = 0.2 (the noise scale and N, M stay
-TrackConfig's)."""
+compass search, no feedback, one fine round with D = diag(δ), A = 0.2, the mask's outline alone in the
+gradient map (the noise scale and N, M stay TrackConfig's)."""
 
 
 def other_hpf(base: TrackConfig) -> tuple[str, dict]:

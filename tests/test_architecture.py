@@ -135,9 +135,10 @@ def test_no_module_imports_a_layer_above_its_own():
 
 def test_filters_see_only_states_scores_and_the_body_models_limits():
     """No camera, image, observation or likelihood code (and no file format) in a filter: only the
-    scoring contract, the body model (its limits), the motion model and the filters' own kernels."""
+    scoring contract, the body model (its limits, and its kinematics for the compass search's held
+    steps), the joints' names, the motion model and the filters' own kernels."""
     allowed = ("markerless.errors", "markerless.schema", "markerless.scoring", "markerless.body.model",
-               "markerless.dynamics", "markerless.filters")
+               "markerless.body.kinematics", "markerless.joints", "markerless.dynamics", "markerless.filters")
     wrong = [f"{m} imports {t}" for m in MODULES if under(m, "markerless.filters")
              for t in imports(m) if not under(t, *allowed)]
     assert wrong == []

@@ -30,12 +30,12 @@ The defaults are not the paper's Algorithm 1. They (N = 200 and M = 450,
 greedy aggregation, feedback, 3 fine rounds with fine_scale 1.5, A = 0,
 noise_scale 2, explore 0.4 in the first round, limb_search 0.4, a round of the
 compass search on the coarse estimate and 2 after the aggregation, its root steps
-holding the limbs' ends, a 13-pixel
+holding the limbs' ends, the image's edges inside the silhouette, a 13-pixel
 gradient map) were chosen in docs/tuning.md
 (``benchmarks/tune.py``); the paper's algorithm is N = 300 and M = 500,
 aggregation "paper", feedback false, 1 fine round, fine_scale 1, A = 0.2,
 noise_scale 1, explore 0, limb_search 0, descent_rounds 0, coarse_descent_rounds 0,
-edge_ksize 5.
+edge_ksize 5, inner_edges false.
 """
 
 from __future__ import annotations

@@ -87,7 +87,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from markerless.body import joint_positions
+from markerless.body.kinematics import joint_positions
 from markerless.dynamics import grid_shape, quantise
 from markerless.errors import InputError
 from markerless.filters.base import ParticleSetFilter, StepResult
