@@ -53,9 +53,14 @@ several fine rounds; ``explore_limbs`` gives part of those rows a whole limb
 instead, drawn until it lies on the silhouettes), and ``feedback`` puts X̂(t)
 back into the coarse set, so that what the fine level found survives to the
 next frame.
+Two local searches are not in the paper either: the limb search (``limb_search``,
+``search_limbs``: each limb redrawn on the estimate after the first fine round)
+and a compass search on X̂_c and on the estimate (``coarse_descent_rounds``,
+``descent_rounds``: :func:`compass_search`), whose steps of the root can hold the
+head, wrists and ankles in place (``descent_hold``: :class:`HeldMoves`).
 TrackConfig's defaults (``markerless track``) use the greedy aggregation,
-``explore`` (in the first round) and ``feedback``; ``explore_limbs`` is opt-in
-(docs/tuning.md).
+``explore`` (in the first round), ``feedback``, the limb search and the compass
+search with its held steps; ``explore_limbs`` is opt-in (docs/tuning.md).
 
 The estimate X̂(t) is scored once more, so ``StepResult.log_likelihood`` is
 its own; X̂(t) and X̂(t−1) drive the next frame's eq. (2).  The coarse
