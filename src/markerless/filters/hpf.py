@@ -69,7 +69,9 @@ weights π(t) carry over to the next frame; the fine particles do not.
 Cost per frame: ``n_unique`` (≤ N distinct coarse states) + M + 1
 evaluations, plus ``M · (tree depth)`` with ``"tree"`` (the default model's
 parts with degrees of freedom have depths 0-2: +1000); ``"greedy"`` replaces
-the final 1 by at most (those parts) + depths (13 with the default model).
+the final 1 by at most (those parts) + depths (13 with the default model). The
+limb search's draws come out of the M; each round of the compass search adds at
+most 2D + 1 (TrackConfig's defaults: 200 + 450 and 3 rounds, about 836 in all).
 
 References
 ----------
