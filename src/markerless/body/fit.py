@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from markerless.body.kinematics import joint_positions
+from markerless.body.kinematics import batched_jacobian, joint_positions
 from markerless.body.model import BodyModel
 from markerless.errors import InputError
 from markerless.joints import JOINT_INDEX
@@ -121,13 +121,6 @@ def _pose_residuals(model: BodyModel, states: np.ndarray, joints: np.ndarray, ro
     return np.concatenate([diff, states[:, rot] * RIDGE], axis=1)
 
 
-def _batched_jacobian(fun, x: np.ndarray, step: np.ndarray) -> np.ndarray:
-    """Forward-difference Jacobian with all D perturbed states evaluated in one batch."""
-    X = np.vstack([x, x + np.diag(step)])
-    F = fun(X)
-    return ((F[1:] - F[0]) / step[:, None]).T
-
-
 def fit_pose(model: BodyModel, joints: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
     """The state whose joints best match ``joints`` (J, 3), sizes fixed -> (D,)."""
     given = np.asarray(joints, dtype=float)
@@ -145,7 +138,7 @@ def fit_pose(model: BodyModel, joints: np.ndarray, x0: np.ndarray | None = None)
     res = least_squares(
         lambda x: fun(x[None])[0],
         x0,
-        jac=lambda x: _batched_jacobian(fun, x, step),
+        jac=lambda x: batched_jacobian(fun, x, step),
         bounds=(lo, hi),
         method="trf",
         x_scale=np.where(model.is_rotation, 1.0, 100.0),

@@ -119,6 +119,14 @@ def joint_positions(model: BodyModel, states: np.ndarray, backend: str = "numba"
     return np.where(tip[None, :, None], end[:, parts], start[:, parts])
 
 
+def batched_jacobian(fun, x: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """Forward-difference Jacobian ``(F, D)`` of ``fun: states (N, D) -> (N, F)`` at ``x (D,)``, steps
+    ``step (D,)``: the D perturbed states evaluated in one batch with ``x``."""
+    X = np.vstack([x, x + np.diag(step)])
+    F = fun(X)
+    return ((F[1:] - F[0]) / step[:, None]).T
+
+
 def standing_height(model: BodyModel) -> float:
     """Standing height of the rest pose, mm (pelvis-to-ankle plus pelvis-to-head-top)."""
     j = joint_positions(model, model.rest_state()[None])[0]

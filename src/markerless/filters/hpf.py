@@ -94,7 +94,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from markerless.body.kinematics import joint_positions
+from markerless.body.kinematics import batched_jacobian, joint_positions
 from markerless.dynamics import grid_shape, quantise
 from markerless.errors import InputError
 from markerless.filters.base import ParticleSetFilter, StepResult
@@ -392,10 +392,8 @@ class HeldMoves:
                    np.where(model.is_rotation, 1e-4, 1e-2))
 
     def __call__(self, x: NDArray[np.float64], step: NDArray[np.float64]) -> NDArray[np.float64]:
-        D = len(x)
-        probes = np.concatenate([x[None], x + np.diag(self.h)])  # (D + 1, D)
-        ends = joint_positions(self.model, probes)[:, self.ends].reshape(D + 1, -1)  # (D + 1, 3E)
-        J = ((ends[1:] - ends[0]) / self.h[:, None]).T  # (3E, D)
+        J = batched_jacobian(lambda X: joint_positions(self.model, X)[:, self.ends].reshape(len(X), -1),
+                             x, self.h)  # (3E, D)
         hold = np.linalg.pinv(J[:, self.limbs], rcond=1e-3)  # (L, 3E) J_L⁺
         rows = np.diag(step)  # (D, D)
         # u_d = s_d (e_d − J_L⁺ J_d) for the root's d

@@ -16,9 +16,9 @@ map of the paper's section 2.1.2, :func:`region_map` the region map, and
 Where the frame's image is at hand, the gradient map also holds the image's own
 edges *inside* the silhouette (:func:`image_edges`, merged by
 :func:`observe_frame`): an arm in front of the torso has no outline in the mask,
-but it has one in the image. Not in the paper, and off by default
-(``ObserveParams.inner_edges``; docs/tuning.md, "Compass variants, and what the
-silhouettes cannot tell").
+but it has one in the image. Not in the paper; ``ObserveParams.inner_edges``,
+on in ``markerless track``'s defaults (docs/tuning.md, "Root steps that hold the
+limbs").
 
 Cameras of one rig may differ in image size. :func:`observe_frame` then takes
 a list of V masks ``(H_v, W_v)``, computes each view's maps at its own size and

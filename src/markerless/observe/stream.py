@@ -55,7 +55,8 @@ class ObserveParams:
         Merge the image's own edges inside the silhouette into the gradient map
         (:func:`~markerless.observe.maps.image_edges`), where the frame's image is
         decoded (not for a camera with masks and a video; grey levels converted
-        from colour in both cases). Not in the paper; off by default (docs/tuning.md).
+        from colour in both cases). Not in the paper; off here, on in ``TrackConfig``'s
+        defaults (docs/tuning.md).
     """
 
     foreground: ForegroundParams = field(default_factory=ForegroundParams)
