@@ -20,7 +20,9 @@ interrupted render), is rendered again from scratch. The same recipe gives the
 same files bit for bit.
 
 Nothing here may be used to choose a tracker setting: tune on the tuning set of
-``benchmarks/recipes.toml`` (``benchmarks/tune.py``), report here.
+``benchmarks/recipes.toml`` (``benchmarks/tune.py``), or on the tuning family that
+``--recipes benchmarks/unseen_tuning.toml --root "$MARKERLESS_CACHE/unseen_tuning"``
+renders with this renderer (``tune.py --renderer other``), and report here.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Tracking settings scored on the tuning set: the command behind docs/tuning.md's tables.
 
-    python benchmarks/tune.py '{}' '{"fine_rounds": 2}' [--seeds 0 1 2] [--views C1]
+    python benchmarks/tune.py '{}' '{"fine_rounds": 2}' [--seeds 0 1 2] [--views C1] [--renderer other]
 
 Each argument is a JSON object of ``TrackConfig`` fields (``{}``: the defaults). Every
 setting is tracked on the *tuning* sequences of ``benchmarks/recipes.toml`` (the clips
@@ -9,6 +9,14 @@ with each seed, and scored by its mean 3D error. A line per setting gives the me
 sample std over seeds of the per-seed error (the mean over all frames of all the
 sequences, as docs/results.md pools them) and the per-sequence means. The test set is
 never read, so that choices made here can be judged on it by reproduce_paper.py.
+
+``--renderer other`` tracks the tuning family of ``benchmarks/unseen_tuning.toml`` instead:
+the tuning clips drawn by the unseen family's renderer (other bodies, clothes, rooms and rigs;
+rendered by make_unseen.py into ``$MARKERLESS_CACHE/unseen_tuning`` if missing), on their 4
+headline views. The project's own renders are drawn with the tracker's own cones, so a setting
+that changes the body's geometry or the first-pose search can only be judged there
+(docs/tuning.md, "A tuning family from the other renderer"). The unseen family of
+``benchmarks/unseen.toml`` is never read either.
 
 Runs go to ``$MARKERLESS_CACHE/tune/<hash>/<sequence>_<seed>`` and are reused when complete;
 the hash covers the settings, the tracking code (``make_sequences.code_hash``) and the renders'
@@ -32,6 +40,9 @@ import numpy as np  # noqa: E402
 
 from make_sequences import RECIPE_FILE, RECIPES, cache_root, code_hash, ensure_sequences, load_recipes  # noqa: E402
 
+TUNING_FAMILY = Path(__file__).resolve().with_name("unseen_tuning.toml")
+"""The tuning family drawn by the unseen family's renderer (``--renderer other``)."""
+
 
 def run_one(job: tuple[str, dict, str, int, str]) -> tuple[str, int, np.ndarray]:
     """Track one (sequence, seed) with the settings; (sequence, seed, per-frame 3D error (F,) mm)."""
@@ -54,23 +65,37 @@ def runs_root(settings: dict, code: str) -> Path:
     return cache_root() / "tune" / key
 
 
+def tuning_sequences(renderer: str) -> dict[str, Path]:
+    """{name: folder} of the tuning sequences drawn by the project's own renderer or by the other one,
+    rendered first where missing or stale."""
+    log = lambda m: print("  " + m, file=sys.stderr)  # noqa: E731
+    if renderer == "other":
+        from make_unseen import ensure_family, load_family
+
+        return {n: folder for n, (_, folder) in
+                ensure_family(load_family(TUNING_FAMILY), root=cache_root() / "unseen_tuning", log=log).items()}
+    recipes = load_recipes(RECIPES)
+    names = [s.name for s in recipes.sequences if s.set == "tuning"]
+    return {n: folder for n, (_, folder) in ensure_sequences(recipes, names=names, log=log).items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("settings", nargs="+", help="JSON objects of TrackConfig fields")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--views", nargs="+", default=[], help="cameras (default: all 4)")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--renderer", choices=("own", "other"), default="own",
+                        help="the tuning set of recipes.toml (own) or the tuning family of unseen_tuning.toml (other)")
     args = parser.parse_args(argv)
-    recipes = load_recipes(RECIPES)
-    names = [s.name for s in recipes.sequences if s.set == "tuning"]
-    tuning = {n: folder for n, (_, folder) in
-              ensure_sequences(recipes, names=names, log=lambda m: print("  " + m, file=sys.stderr)).items()}
+    tuning = tuning_sequences(args.renderer)
+    views = args.views or (["C1", "C2", "C3", "C4"] if args.renderer == "other" else [])  # the family's headline
     renders = {n: json.loads((Path(f) / RECIPE_FILE).read_text())["hash"] for n, f in tuning.items()}
     code = code_hash() + json.dumps(renders, sort_keys=True)  # a re-rendered sequence is tracked again
     # spawn, not fork: rendering above may have started numba's OpenMP threads, which a fork cannot copy
     with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         for text in args.settings:
-            settings = {**json.loads(text), "views": args.views}
+            settings = {**json.loads(text), "views": views}
             root = runs_root(settings, code)
             jobs = [(n, settings, str(f), s, str(root / f"{n}_{s}")) for s in args.seeds for n, f in tuning.items()]
             errors = {(n, s): e for n, s, e in pool.map(run_one, jobs)}

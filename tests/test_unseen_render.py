@@ -350,3 +350,18 @@ def test_recipe_file_parses_and_hashes(tmp_path, cmu_dir, cmu_clip):
     edited.write_text(text.replace("cameras = 5, size", "lenses = 5, size", 1))
     with pytest.raises(InputError, match="unknown rig keys"):
         load_family(edited)
+
+
+def test_tuning_family_draws_only_tuning_clips_apart_from_the_unseen_family(cmu_clip):
+    """benchmarks/unseen_tuning.toml: the tuning clips, not mirrored, none of the family's seeds."""
+    from make_unseen import load_family
+    from tune import TUNING_FAMILY
+
+    for name in {t["clip"] for t in tomllib.loads(TUNING_FAMILY.read_text())["sequence"]}:
+        cmu_clip(name)
+    tuning, family = load_family(TUNING_FAMILY), load_family()
+    assert tuning.sequences and all(r.source_set == "tuning" and not r.spec.motion.mirror for r in tuning.sequences)
+    assert all(r.headline == ("C1", "C2", "C3", "C4") for r in tuning.sequences)
+    seeds = {r.table["seed"] for r in family.sequences + family.variants}
+    assert not seeds & {r.table["seed"] for r in tuning.sequences}
+    assert not {r.name for r in tuning.sequences} & {r.name for r in family.sequences + family.variants}
