@@ -28,7 +28,7 @@ run.toml and ``--sweep my_gain=1,2`` in a batch all work and are checked alike.
 
 The defaults are not the paper's Algorithm 1. They (N = 200 and M = 450,
 greedy aggregation, feedback, 3 fine rounds with fine_scale 1.5, A = 0,
-noise_scale 2, explore 0.4 in the first round, limb_search 0.4, a round of the
+noise_scale 1.5, explore 0.4 in the first round, limb_search 0.4, a round of the
 compass search on the coarse estimate and 2 after the aggregation, its root steps
 holding the limbs' ends, the image's edges inside the silhouette, a 13-pixel
 gradient map) were chosen in docs/tuning.md
@@ -113,7 +113,7 @@ class TrackConfig:
     delta_scale: float = setting(1.0, "Factor on the quantisation steps δ.", POSITIVE)
     delta_file: str = setting("", "A TOML file of δ (`markerless learn-delta`; empty: the shipped δ).")
     A: float = setting(0.0, "A in eq. (2) (paper: 0.2).", NON_NEGATIVE, cli="--velocity-gain")
-    noise_scale: float = setting(2.0, "B = scale · diag(δ) in eq. (2); 1 is the paper's.", POSITIVE,
+    noise_scale: float = setting(1.5, "B = scale · diag(δ) in eq. (2); 1 is the paper's.", POSITIVE,
                                  cli="--noise-scale")
     fine_scale: float = setting(1.5, "D = scale · diag(δ) in eq. (5) (paper: 1).", POSITIVE, cli="--fine-scale")
     grid_scale: float = setting(1.0, _HPF + "quantisation step = scale · δ (paper: 1).", POSITIVE)
