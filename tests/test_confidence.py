@@ -59,13 +59,15 @@ def test_the_spread_grows_where_the_silhouettes_cannot_tell():
     after a few frames of the same images, the right elbow's and wrist's spread grow against the arm
     held out to the side; the left arm's stays.
 
-    With the filter of before the compass search (300 + 500, no search). At the defaults (200 + 450
-    and the compass search) the contrast is lost in this scene: the ratios fall to 0.9-1.1 over 16
+    With the filter of before the compass search (300 + 500, no search, noise_scale 2: with 1.5 the
+    wrist's ratio falls to 1.08). At the defaults (200 + 450 and the compass search) the contrast is
+    lost in this scene: the ratios fall to 0.9-1.1 over 16
     seeds (docs/tuning.md, "A compass search after the fine level"), while on the unseen family the
     spread's Spearman against the error stays at 0.52."""
     model, rig = load_preset("default"), default_rig(4)
     lik = SilhouetteLikelihood(model, rig)
-    settings = hpf_settings(TrackConfig(coarse=300, fine=500, descent_rounds=0, coarse_descent_rounds=0), n_views=4)
+    settings = hpf_settings(TrackConfig(coarse=300, fine=500, descent_rounds=0, coarse_descent_rounds=0,
+                                        noise_scale=2.0), n_views=4)
     poses = {"side": {"r_shoulder_abd": 0.8},
              "belly": {"r_shoulder_flex": 0.4, "r_shoulder_rot": -1.5, "r_elbow_flex": 1.6}}
     spread = {}
