@@ -90,6 +90,31 @@ def unseen_names(names: list[str], family: bool) -> list[str]:
     return names
 
 
+def add_sequence_arguments(parser) -> None:
+    """The sequence options the unseen family's diagnosis scripts share: names, ``--root``, ``--family``,
+    ``--seeds`` (default seed 0) and ``--jobs``."""
+    parser.add_argument("sequences", nargs="*", help="folder names under --root")
+    parser.add_argument("--root", type=Path, default=None, help="folder of the sequences (default: "
+                        "$MARKERLESS_CACHE/unseen)")
+    parser.add_argument("--family", action="store_true", help="every [[sequence]] of benchmarks/unseen.toml")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--jobs", type=int, default=2)
+
+
+def rendered_names(names: list[str], family: bool, root: Path, marker: str = "groundtruth.csv") -> list[str]:
+    """:func:`unseen_names`, each a folder of ``root`` holding ``marker``; empty after saying which are not
+    rendered (or that none was named), for the script to exit with status 2."""
+    import sys
+
+    names = unseen_names(names, family)
+    missing = [n for n in names if not (root / n / marker).is_file()]
+    if missing or not names:
+        print(f"not rendered under {root}: {missing or 'no sequence named'} (benchmarks/make_unseen.py)",
+              file=sys.stderr)
+        return []
+    return names
+
+
 def chosen_sequences(tuning: bool, test: bool, family: bool,
                      only: list[str]) -> list[tuple[str, Path, tuple[str, ...]]]:
     """(name, folder, views) of the sequences a script's ``--tuning``, ``--test``, ``--family`` and names ask for,

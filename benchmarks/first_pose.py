@@ -36,7 +36,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one
 
 import numpy as np  # noqa: E402
 
-from _common import truth_errors, unseen_names, without_init  # noqa: E402
+from _common import add_sequence_arguments, rendered_names, truth_errors, without_init  # noqa: E402
 from make_sequences import cache_root, code_hash  # noqa: E402
 
 HEADLINE = ("C1", "C2", "C3", "C4")
@@ -75,20 +75,12 @@ def run_one(job: tuple[str, int, str, int]) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("sequences", nargs="*", help="folder names under --root")
-    parser.add_argument("--root", type=Path, default=None, help="folder of the sequences (default: "
-                        "$MARKERLESS_CACHE/unseen)")
-    parser.add_argument("--family", action="store_true", help="every [[sequence]] of benchmarks/unseen.toml")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    add_sequence_arguments(parser)
     parser.add_argument("--frames", type=int, default=60, help="frames tracked from each start (default 60)")
-    parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args(argv)
-    names = unseen_names(args.sequences, args.family)
     root = args.root or cache_root() / "unseen"
-    missing = [n for n in names if not (root / n / "groundtruth.csv").is_file()]
-    if missing or not names:
-        print(f"not rendered under {root}: {missing or 'no sequence named'} (benchmarks/make_unseen.py)",
-              file=sys.stderr)
+    names = rendered_names(args.sequences, args.family, root)
+    if not names:
         return 2
     runs = cache_root() / "first_pose" / code_hash()
     tag = hashlib.sha1(str(root.resolve()).encode()).hexdigest()[:8]  # runs of another root are others

@@ -31,7 +31,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one
 
 import numpy as np  # noqa: E402
 
-from _common import machine, truth_errors, unseen_names  # noqa: E402
+from _common import add_sequence_arguments, machine, rendered_names, truth_errors  # noqa: E402
 from make_sequences import cache_root  # noqa: E402
 
 HEADLINE = ("C1", "C2", "C3", "C4")
@@ -83,19 +83,11 @@ def gap_one(job: tuple[str, int]) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("sequences", nargs="*", help="folder names under --root")
-    parser.add_argument("--root", type=Path, default=None, help="folder of the sequences (default: "
-                        "$MARKERLESS_CACHE/unseen)")
-    parser.add_argument("--family", action="store_true", help="every [[sequence]] of benchmarks/unseen.toml")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--jobs", type=int, default=2)
+    add_sequence_arguments(parser)
     args = parser.parse_args(argv)
-    names = unseen_names(args.sequences, args.family)
     root = args.root or cache_root() / "unseen"
-    missing = [n for n in names if not (root / n / "groundtruth.csv").is_file()]
-    if missing or not names:
-        print(f"not rendered under {root}: {missing or 'no sequence named'} (benchmarks/make_unseen.py)",
-              file=sys.stderr)
+    names = rendered_names(args.sequences, args.family, root)
+    if not names:
         return 2
     with ProcessPoolExecutor(args.jobs) as pool:
         records = list(pool.map(gap_one, [(str(root / n), s) for n in names for s in args.seeds]))

@@ -29,7 +29,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one
 
 import numpy as np  # noqa: E402
 
-from _common import truth_errors, unseen_names  # noqa: E402
+from _common import rendered_names, truth_errors  # noqa: E402
 from make_sequences import cache_root, code_hash  # noqa: E402
 
 HEADLINE = ("C1", "C2", "C3", "C4")
@@ -79,12 +79,9 @@ def main(argv: list[str] | None = None) -> int:
 
     settings = parse_assignments(args.set, sweep=False, option="--set")
     tag = "".join(f"_{k}={v}" for k, v in sorted(settings.items()))
-    names = unseen_names(args.sequences, args.family)
     root = cache_root() / "unseen"
-    missing = [n for n in names if not (root / n / "recipe.json").is_file()]
-    if missing or not names:
-        print(f"not rendered under {root}: {missing or 'no sequence named'} (benchmarks/make_unseen.py)",
-              file=sys.stderr)
+    names = rendered_names(args.sequences, args.family, root, marker="recipe.json")
+    if not names:
         return 2
     runs = cache_root() / "real_footage" / code_hash()
     jobs = [(str(root / n), s, str(runs / f"{n}_{s}{tag}"), settings) for n in names for s in args.seeds]
