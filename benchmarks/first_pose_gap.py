@@ -69,8 +69,9 @@ def gap_one(job: tuple[str, int]) -> dict:
         best, best_ll = x, total(x)
         for _ in range(STEPS):
             y = flt.step(score).estimate
-            if total(y) > best_ll:
-                best, best_ll = y, total(y)
+            y_ll = total(y)
+            if y_ll > best_ll:
+                best, best_ll = y, y_ll
         return best
 
     record = {"sequence": folder.name, "seed": seed, "body": pose.proportions}

@@ -120,7 +120,7 @@ def joint_positions(model: BodyModel, states: np.ndarray, backend: str = "numba"
 
 
 def batched_jacobian(fun, x: np.ndarray, step: np.ndarray) -> np.ndarray:
-    """Forward-difference Jacobian ``(F, D)`` of ``fun: states (N, D) -> (N, F)`` at ``x (D,)``, steps
+    """Forward-difference Jacobian ``(R, D)`` of ``fun: states (N, D) -> (N, R)`` at ``x (D,)``, steps
     ``step (D,)``: the D perturbed states evaluated in one batch with ``x``."""
     X = np.vstack([x, x + np.diag(step)])
     F = fun(X)
