@@ -166,11 +166,12 @@ def test_silhouette_penalises_uncovered_foreground(model, rig, obs, true_state):
     assert res.parts[0, model.part_names.index("l_uarm")] > res.parts[1, model.part_names.index("l_uarm")]
 
 
+@pytest.mark.parametrize("spread", [0.3, 0.02])  # rad; ×300 mm. Near the truth, many pixels lie on an outline
 @pytest.mark.parametrize("longer", [False, True])
 @pytest.mark.parametrize("cls", [EdgeRegionLikelihood, SilhouetteLikelihood])
-def test_numba_kernel_equals_numpy_path(model, rig, obs, true_state, cls, longer):
+def test_numba_kernel_equals_numpy_path(model, rig, obs, true_state, cls, longer, spread):
     rng = np.random.default_rng(4)
-    states = model.clip(true_state + rng.normal(0, 1, (64, model.D)) * np.where(model.is_rotation, 0.3, 80.0))
+    states = model.clip(true_state + rng.normal(0, 1, (64, model.D)) * np.where(model.is_rotation, spread, 300 * spread))
     states[0, 0] = 1e6  # far outside every view
     model = _with_longer_cones(model) if longer else model
     fast = cls(model, rig, LikelihoodSettings(), backend="numba")(states, obs)
