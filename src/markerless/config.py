@@ -28,7 +28,7 @@ run.toml and ``--sweep my_gain=1,2`` in a batch all work and are checked alike.
 
 The defaults are not the paper's Algorithm 1. They (N = 200 and M = 450,
 greedy aggregation, feedback, 3 fine rounds with fine_scale 1.5, A = 0,
-noise_scale 1.5, explore 0.3 in the first round, limb_search 0.4, a round of the
+noise_scale 1.5, explore 0.4 in the first round, limb_search 0.4, a round of the
 compass search on the coarse estimate and 2 after the aggregation, its root steps
 holding the limbs' ends, the image's edges inside the silhouette, a 13-pixel
 gradient map) were chosen in docs/tuning.md
@@ -122,7 +122,7 @@ class TrackConfig:
     fine_rounds: int = setting(3, _HPF + "split M over this many rounds, each around the last round's estimate "
                                "with D shrunk by --fine-shrink (paper: 1).", COUNT, cli="--fine-rounds", before=1)
     fine_shrink: float = setting(0.6, _HPF + "D's factor per fine round.", POSITIVE, cli="--fine-shrink")
-    explore: float = setting(0.3, _HPF + "fraction of fine particles with one rotation redrawn within its limits "
+    explore: float = setting(0.4, _HPF + "fraction of fine particles with one rotation redrawn within its limits "
                              "(paper: 0).", FRACTION, cli="--explore", before=0.0)
     explore_first: bool = setting(True, _HPF + "only the first fine round explores.",
                                   cli="--explore-first/--explore-every-round", before=False)
