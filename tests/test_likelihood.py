@@ -20,7 +20,7 @@ from markerless.likelihood import (
     foreground_samples,
 )
 from markerless.observe import observe_frame
-from markerless.outline import render_silhouettes
+from markerless.outline import OUTLINE_LAYOUT, project_parts, render_silhouettes
 
 SETTINGS = LikelihoodSettings(n_edge=4, n_region=6)
 
@@ -177,6 +177,15 @@ def test_numba_kernel_equals_numpy_path(model, rig, obs, true_state, cls, longer
     fast = cls(model, rig, LikelihoodSettings(), backend="numba")(states, obs)
     slow = cls(model, rig, LikelihoodSettings(), backend="numpy")(states, obs)
     np.testing.assert_allclose(fast.parts, slow.parts, atol=1e-9)
+
+
+def test_outlines_with_numba_kinematics_equal_the_numpy_reference(model, rig, true_state):
+    rng = np.random.default_rng(5)
+    states = model.clip(true_state + rng.normal(0, 1, (16, model.D)) * np.where(model.is_rotation, 0.3, 90.0))
+    fast = project_parts(model, states, rig, OUTLINE_LAYOUT, backend="numba")  # what render_silhouettes draws
+    slow = project_parts(model, states, rig, OUTLINE_LAYOUT)
+    for name in ("axis_start", "axis_end", "depth", "edge", "region"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), atol=1e-9, err_msg=name)
 
 
 def test_foreground_samples_are_evenly_spaced_in_raster_order():

@@ -114,12 +114,21 @@ def _cross_section_radius(e: np.ndarray, Rc: np.ndarray, radius: np.ndarray, dep
     return radius * scale[..., None]
 
 
-def project_parts(model: BodyModel, states: np.ndarray, rig: Rig, layout: SampleLayout) -> ProjectedParts:
+def project_parts(model: BodyModel, states: np.ndarray, rig: Rig, layout: SampleLayout,
+                  backend: str = "numpy") -> ProjectedParts:
     """Outline samples of every part of every state in every view.
 
-    states (N, D) -> :class:`ProjectedParts` with arrays (V, N, K, ...).
+    states (N, D) -> :class:`ProjectedParts` with arrays (V, N, K, ...). ``backend``: the
+    forward kinematics of :func:`markerless.body.part_poses` (``"numpy"``, the reference
+    that the likelihood kernels are tested against) or its numba twin (``"numba"``, ≈ 1 ms
+    less for one state).
     """
-    R, t = part_poses(model, states)  # (N, K, 3, 3), (N, K, 3)
+    if backend == "numba":
+        from markerless.body.kernels import part_poses_fast
+
+        R, t = part_poses_fast(model, np.asarray(states, dtype=float))
+    else:
+        R, t = part_poses(model, states)  # (N, K, 3, 3), (N, K, 3)
     start = t + np.einsum("nkij,kj->nki", R, model.shape_starts)  # (N, K, 3) each cone's two ends
     end = start + np.einsum("nkij,kj->nki", R, model.shape_segments)
     # World -> camera for every view: X_c = R_v X + t_v.   (V, N, K, 3)
@@ -180,18 +189,17 @@ def render_silhouettes(model: BodyModel, state: np.ndarray, rig: Rig, layout: Sa
     height H and width W (False beyond it), as :class:`markerless.observe.Observation`
     holds the observed masks. Parts behind a camera are left out.
     """
-    proj = project_parts(model, np.asarray(state, float)[None], rig, layout)
-    polys = outline_polygons(proj)[:, 0]  # (V, K, P, 2)
+    proj = project_parts(model, np.asarray(state, float)[None], rig, layout, backend="numba")
+    corners = np.round(outline_polygons(proj)[:, 0] * 16).astype(np.int32)  # (V, K, P, 2), 1/16 px
     sizes = np.asarray(rig.sizes, dtype=np.int64)  # (V, 2) width, height
     W, H = sizes.max(axis=0)
     masks = np.zeros((len(rig), H, W), np.uint8)
     for v, (w, h) in enumerate(sizes.tolist()):
-        own = np.zeros((h, w), np.uint8)
+        own = masks[v] if (w, h) == (W, H) else np.zeros((h, w), np.uint8)  # drawn in place where it fills the frame
         for k in np.flatnonzero(proj.depth[v, 0] > 0):  # one convex polygon per part
-            pts = np.round(polys[v, k] * 16).astype(np.int32)
-            cv2.fillConvexPoly(own, pts, 1, lineType=cv2.LINE_8, shift=4)
+            cv2.fillConvexPoly(own, corners[v, k], 1, lineType=cv2.LINE_8, shift=4)
         masks[v, :h, :w] = own
-    return masks.astype(bool)
+    return masks.view(bool)  # the 0s and 1s as they are
 
 
 def model_regions(model: BodyModel, state: np.ndarray, rig: Rig, margin: float,
