@@ -7,7 +7,8 @@ setting is tracked on the *tuning* sequences of ``benchmarks/recipes.toml`` (the
 δ was learned on; rendered by make_sequences.py if missing), 4 views unless ``--views``,
 with each seed, and scored by its mean 3D error. A line per setting gives the mean ±
 sample std over seeds of the per-seed error (the mean over all frames of all the
-sequences, as docs/results.md pools them) and the per-sequence means. The test set is
+sequences, as docs/results.md pools them) and the per-sequence means; each setting after the
+first, its per-seed difference from the first, paired by seed (mean ± standard error). The test set is
 never read, so that choices made here can be judged on it by reproduce_paper.py.
 
 ``--renderer other`` tracks the tuning family of ``benchmarks/unseen_tuning.toml`` instead:
@@ -93,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     renders = {n: json.loads((Path(f) / RECIPE_FILE).read_text())["hash"] for n, f in tuning.items()}
     code = code_hash() + json.dumps(renders, sort_keys=True)  # a re-rendered sequence is tracked again
     # spawn, not fork: rendering above may have started numba's OpenMP threads, which a fork cannot copy
+    first = None  # the first setting's per-seed errors, which the others are paired with
     with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         for text in args.settings:
             settings = {**json.loads(text), "views": views}
@@ -104,7 +106,22 @@ def main(argv: list[str] | None = None) -> int:
             std = per_seed.std(ddof=1) if len(per_seed) > 1 else float("nan")
             print(f"{text:56s} {per_seed.mean():6.1f} ± {std:4.1f} mm  (seeds {np.round(per_seed, 1).tolist()};  "
                   f"{per_sequence})", flush=True)
+            if first is None:
+                first = per_seed
+            elif len(per_seed) > 1:
+                print(f"{'':56s} {paired_difference(per_seed, first)} against {args.settings[0]}", flush=True)
     return 0
+
+
+def paired_difference(per_seed: np.ndarray, reference: np.ndarray) -> str:
+    """A setting's per-seed errors against the first setting's ``(S,)`` each, seed by seed: the mean
+    difference ± its standard error, the seeds nearer, and whether the difference is beyond twice
+    its standard error (docs/tuning.md's rule for adopting a setting)."""
+    d = per_seed - reference
+    se = d.std(ddof=1) / np.sqrt(len(d))
+    beyond = "beyond" if abs(d.mean()) > 2 * se else "within"
+    return (f"{d.mean():+6.1f} ± {se:.1f} mm (paired, mean ± standard error; {int((d < 0).sum())} of {len(d)} "
+            f"seeds nearer; {beyond} twice the standard error)")
 
 
 if __name__ == "__main__":

@@ -365,3 +365,14 @@ def test_tuning_family_draws_only_tuning_clips_apart_from_the_unseen_family(cmu_
     seeds = {r.table["seed"] for r in family.sequences + family.variants}
     assert not seeds & {r.table["seed"] for r in tuning.sequences}
     assert not {r.name for r in tuning.sequences} & {r.name for r in family.sequences + family.variants}
+
+
+def test_tune_pairs_each_setting_with_the_first_seed_by_seed():
+    """benchmarks/tune.py's rule for adopting a setting: the paired difference beyond twice its standard error."""
+    from tune import paired_difference
+
+    reference = np.array([36.0, 30.0, 34.0, 32.0])
+    assert paired_difference(reference - np.array([2.0, 2.2, 1.8, 2.0]), reference).strip().startswith("-2.0 ± 0.1 mm")
+    assert "4 of 4 seeds nearer; beyond" in paired_difference(reference - 2.0 + np.array([0, .1, -.1, 0]), reference)
+    noisy = paired_difference(reference + np.array([-3.0, 2.0, -2.0, 2.6]), reference)  # the seeds disagree
+    assert noisy.strip().startswith("-0.1 ±") and "2 of 4 seeds nearer; within" in noisy
