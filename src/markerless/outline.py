@@ -127,8 +127,10 @@ def project_parts(model: BodyModel, states: np.ndarray, rig: Rig, layout: Sample
         from markerless.body.kernels import part_poses_fast
 
         R, t = part_poses_fast(model, np.asarray(states, dtype=float))
-    else:
+    elif backend == "numpy":
         R, t = part_poses(model, states)  # (N, K, 3, 3), (N, K, 3)
+    else:
+        raise ValueError(f"backend must be 'numpy' or 'numba', got {backend!r}")
     start = t + np.einsum("nkij,kj->nki", R, model.shape_starts)  # (N, K, 3) each cone's two ends
     end = start + np.einsum("nkij,kj->nki", R, model.shape_segments)
     # World -> camera for every view: X_c = R_v X + t_v.   (V, N, K, 3)
