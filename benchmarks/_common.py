@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import platform
 import statistics
+import sys
 import time
 from datetime import date
 from pathlib import Path
@@ -104,8 +105,6 @@ def add_sequence_arguments(parser) -> None:
 def rendered_names(names: list[str], family: bool, root: Path, marker: str = "groundtruth.csv") -> list[str]:
     """:func:`unseen_names`, each a folder of ``root`` holding ``marker``; empty after saying which are not
     rendered (or that none was named), for the script to exit with status 2."""
-    import sys
-
     names = unseen_names(names, family)
     missing = [n for n in names if not (root / n / marker).is_file()]
     if missing or not names:
@@ -120,8 +119,6 @@ def chosen_sequences(tuning: bool, test: bool, family: bool,
     """(name, folder, views) of the sequences a script's ``--tuning``, ``--test``, ``--family`` and names ask for,
     rendered where missing: a set of ``recipes.toml`` on views C1-C4, else the unseen family's sequences on their
     headline views. None asked for: the script exits with status 2, saying so."""
-    import sys
-
     if not (tuning or test or family or only):
         print("no sequences: name some, or pass --family, --tuning or --test", file=sys.stderr)
         raise SystemExit(2)

@@ -197,10 +197,12 @@ def render_silhouettes(model: BodyModel, state: np.ndarray, rig: Rig, layout: Sa
     W, H = sizes.max(axis=0)
     masks = np.zeros((len(rig), H, W), np.uint8)
     for v, (w, h) in enumerate(sizes.tolist()):
-        own = masks[v] if (w, h) == (W, H) else np.zeros((h, w), np.uint8)  # drawn in place where it fills the frame
+        fills = (w, h) == (W, H)
+        own = masks[v] if fills else np.zeros((h, w), np.uint8)  # drawn in place where it fills the frame
         for k in np.flatnonzero(proj.depth[v, 0] > 0):  # one convex polygon per part
             cv2.fillConvexPoly(own, corners[v, k], 1, lineType=cv2.LINE_8, shift=4)
-        masks[v, :h, :w] = own
+        if not fills:
+            masks[v, :h, :w] = own
     return masks.view(bool)  # the 0s and 1s as they are
 
 
