@@ -18,11 +18,12 @@ from markerless.likelihood import (
     compile_kernels,
     foreground_hits,
     foreground_samples,
+    upright_terms,
 )
 from markerless.observe import observe_frame
 from markerless.outline import OUTLINE_LAYOUT, project_parts, render_silhouettes
 
-SETTINGS = LikelihoodSettings(n_edge=4, n_region=6)
+SETTINGS = LikelihoodSettings(n_edge=4, n_region=6, sigma_upright=0.0)  # the image terms alone, as the reference
 
 
 @pytest.fixture(scope="module")
@@ -186,6 +187,22 @@ def test_outlines_with_numba_kinematics_equal_the_numpy_reference(model, rig, tr
     slow = project_parts(model, states, rig, OUTLINE_LAYOUT)
     for name in ("axis_start", "axis_end", "depth", "edge", "region"):
         np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), atol=1e-9, err_msg=name)
+
+
+def test_upright_prior_charges_the_heads_tilt_from_the_vertical_to_the_head(model, rig, obs, true_state):
+    head = model.part_names.index("head")
+    x = np.repeat(true_state[None], 4, axis=0)
+    x[0, model.dof_index("neck_turn")] = 0.5  # turning the head about its own axis keeps it upright
+    x[1, model.dof_index("neck_flex")] = 0.3
+    x[2, model.dof_index("root_pitch")] = 0.2  # the whole body leans: the head with it
+    x[3, model.dof_index("root_pitch")] = 0.2
+    x[3, model.dof_index("neck_flex")] = -0.2  # ... and the neck brings it back up
+    terms = upright_terms(model, x, 0.4)
+    assert np.allclose(np.delete(terms, head, axis=1), 0.0)
+    assert np.allclose(terms[:, head], [0.0, -0.5 * (0.3 / 0.4) ** 2, -0.5 * (0.2 / 0.4) ** 2, 0.0], atol=1e-12)
+    off = SilhouetteLikelihood(model, rig, SETTINGS)(x, obs)
+    on = SilhouetteLikelihood(model, rig, replace(SETTINGS, sigma_upright=0.4))(x, obs)
+    assert np.allclose(on.parts - off.parts, terms) and np.allclose(on.total - off.total, terms.sum(axis=1))
 
 
 def test_foreground_samples_are_evenly_spaced_in_raster_order():

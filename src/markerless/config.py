@@ -169,6 +169,8 @@ class TrackConfig:
                              "robust penalty treats as small.", POSITIVE)
     keypoint_weight: float = setting(LikelihoodSettings.keypoint_weight, "w of the keypoint term: its weight "
                                      "beside the silhouettes.", POSITIVE)
+    sigma_upright: float = setting(LikelihoodSettings.sigma_upright, "σ of a prior that holds the head upright "
+                                   "in the world, rad (0: none; docs/algorithms.md).", NON_NEGATIVE)
     edge_ksize: int = setting(ObserveParams.edge_ksize, "The gradient map's Gaussian, odd (paper: 5; 13 tolerates "
                               "the model's shape error, docs/tuning.md).", ODD, before=5)
     inner_edges: bool = setting(True, "Score the outline also against the image's own edges inside the "
@@ -216,7 +218,7 @@ class TrackConfig:
         """What the likelihood is given."""
         return LikelihoodSettings(sigma_g=self.sigma_g, sigma_r=self.sigma_r, sigma_m=self.sigma_m,
                                   n_edge=self.n_edge, n_region=self.n_region, sigma_k=self.sigma_k,
-                                  keypoint_weight=self.keypoint_weight)
+                                  keypoint_weight=self.keypoint_weight, sigma_upright=self.sigma_upright)
 
     @property
     def observe_params(self) -> ObserveParams:

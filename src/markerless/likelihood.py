@@ -61,7 +61,7 @@ from markerless.body.kernels import part_poses_fast
 from markerless.cameras import Rig
 from markerless.observe import KeypointFrame, Observation
 from markerless.outline import ProjectedParts, SampleLayout, project_parts
-from markerless.schema import COUNT, POSITIVE, check_fields, setting
+from markerless.schema import COUNT, NON_NEGATIVE, POSITIVE, check_fields, setting
 from markerless.scoring import LikelihoodResult
 from markerless.threads import by_blocks
 
@@ -74,7 +74,8 @@ class LikelihoodSettings:
     (n_edge on each contour line). sigma_m: σ of the mismatch term, n_coverage:
     foreground pixels Q drawn per view for it. chunk: particles per block (memory).
     sigma_k (px), keypoint_weight: σ_k and w of the keypoint term, read only where
-    the observation holds keypoints.
+    the observation holds keypoints. sigma_upright (rad): σ of the prior that holds
+    the head upright in the world (:func:`upright_terms`; 0: none).
     """
 
     sigma_g: float = setting(0.3, rule=POSITIVE)
@@ -86,6 +87,7 @@ class LikelihoodSettings:
     chunk: int = setting(2048, rule=COUNT)
     sigma_k: float = setting(10.0, rule=POSITIVE)
     keypoint_weight: float = setting(30.0, rule=POSITIVE)
+    sigma_upright: float = setting(0.4, rule=NON_NEGATIVE)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -210,6 +212,24 @@ def keypoint_terms(model: BodyModel, rig: Rig, states: np.ndarray, keypoints: Ke
     return -0.5 * settings.keypoint_weight * (per_joint @ charge)
 
 
+def upright_terms(model: BodyModel, states: np.ndarray, sigma: float) -> np.ndarray:
+    """(N, K): −½ (θ / σ)², θ the angle of the head's axis (neck to the top of the head) from the
+    world's vertical, charged to the head part; zeros where the model has no head.
+
+    People hold the head upright in space while they walk, run or hop (Pozzo, Berthoz &
+    Lefort 1990); the silhouettes alone pin its tilt poorly, as a head's outline is
+    round. states (N, D).
+    """
+    out = np.zeros((len(states), model.K))
+    if "head" not in model.part_names:
+        return out
+    k = model.part_names.index("head")
+    R = part_poses_fast(model, states)[0][:, k]  # (N, 3, 3)
+    up = R[:, 2] @ np.asarray(model.parts[k].axis, float)  # (N,) the world z of the head's axis
+    out[:, k] = -0.5 * (np.arccos(np.clip(up, -1.0, 1.0)) / sigma) ** 2
+    return out
+
+
 def foreground_samples(masks: np.ndarray, n: int) -> np.ndarray:
     """Up to n foreground pixels per view, evenly spaced in raster order.
 
@@ -297,6 +317,8 @@ class EdgeRegionLikelihood:
         parts = np.concatenate([self._terms(states[i : i + step], obs) for i in range(0, len(states), step)])
         if obs.keypoints is not None:
             parts += keypoint_terms(self.model, self.rig, states, obs.keypoints, self.settings)
+        if self.settings.sigma_upright > 0:
+            parts += upright_terms(self.model, states, self.settings.sigma_upright)
         return LikelihoodResult(total=parts.sum(axis=1), parts=parts)
 
 
