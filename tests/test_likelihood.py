@@ -189,7 +189,8 @@ def test_outlines_with_numba_kinematics_equal_the_numpy_reference(model, rig, tr
         np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), atol=1e-9, err_msg=name)
 
 
-def test_upright_prior_charges_the_heads_tilt_from_the_vertical_to_the_head(model, rig, obs, true_state):
+@pytest.mark.parametrize("backend", ["numpy", "numba"])  # the numba kernel adds the prior itself
+def test_upright_prior_charges_the_heads_tilt_from_the_vertical_to_the_head(model, rig, obs, true_state, backend):
     head = model.part_names.index("head")
     x = np.repeat(true_state[None], 4, axis=0)
     x[0, model.dof_index("neck_turn")] = 0.5  # turning the head about its own axis keeps it upright
@@ -200,8 +201,8 @@ def test_upright_prior_charges_the_heads_tilt_from_the_vertical_to_the_head(mode
     terms = upright_terms(model, x, 0.4)
     assert np.allclose(np.delete(terms, head, axis=1), 0.0)
     assert np.allclose(terms[:, head], [0.0, -0.5 * (0.3 / 0.4) ** 2, -0.5 * (0.2 / 0.4) ** 2, 0.0], atol=1e-12)
-    off = SilhouetteLikelihood(model, rig, SETTINGS)(x, obs)
-    on = SilhouetteLikelihood(model, rig, replace(SETTINGS, sigma_upright=0.4))(x, obs)
+    off = SilhouetteLikelihood(model, rig, SETTINGS, backend=backend)(x, obs)
+    on = SilhouetteLikelihood(model, rig, replace(SETTINGS, sigma_upright=0.4), backend=backend)(x, obs)
     assert np.allclose(on.parts - off.parts, terms) and np.allclose(on.total - off.total, terms.sum(axis=1))
 
 

@@ -262,8 +262,9 @@ def sample_layout(edge_s: np.ndarray, region_s: np.ndarray, region_q: np.ndarray
 @nb.njit(**_BATCH)
 def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, starts, segments, radii, depth_ratios,
                      Rv, tv, Kv, dist, sample_s, sample_q, Pe, edges, regions, sigma_g, sigma_r,
-                     pixels_u, pixels_v, n_pixels, sigma_m, with_coverage):
-    """Per-part log-likelihood (N, K) of eq. (3), plus the coverage term when ``with_coverage``.
+                     pixels_u, pixels_v, n_pixels, sigma_m, with_coverage, upright_part, upright_axis, sigma_upright):
+    """Per-part log-likelihood (N, K) of eq. (3), plus the coverage term when ``with_coverage``
+    and the head's upright prior when ``upright_part`` ≥ 0.
 
     ``parents`` .. ``dof_part`` are the model's kinematics (:func:`markerless.body.kernels.model_arrays`,
     less its segments); ``starts``, ``segments``, ``radii`` and ``depth_ratios`` the parts' cones
@@ -271,10 +272,12 @@ def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, sta
     ``sample_s``, ``sample_q`` (S,) a part's samples (:func:`sample_layout`), the first
     ``2 Pe`` of them on its contour; ``edges`` and ``regions`` are the maps with a zero
     border (``observe.Observation.padded_maps``); ``pixels_u``, ``pixels_v`` (V, Q) the coverage pixels'
-    coordinates, of which the first ``n_pixels[v]`` are used in view v.
+    coordinates, of which the first ``n_pixels[v]`` are used in view v; ``upright_part``
+    the head's part (−1: no prior), ``upright_axis (3,)`` its axis in its own frame.
 
-    See :func:`markerless.likelihood.edge_region_terms` and
-    :func:`markerless.likelihood.coverage_terms` for the definitions.
+    See :func:`markerless.likelihood.edge_region_terms`,
+    :func:`markerless.likelihood.coverage_terms` and :func:`markerless.likelihood.upright_terms`
+    for the definitions.
     """
     N = states.shape[0]
     K = parents.shape[0]
@@ -301,4 +304,9 @@ def likelihood_parts(states, parents, offsets, dof_kind, dof_axis, dof_part, sta
                 _view_terms(v, Rg[b], c0[b], segments, radii, depth_ratios, Rv, tv, Kv, dist, sample_s, sample_q, Pe,
                             edges, regions, sigma_g, sigma_r, pixels_u, pixels_v, n_pixels, sigma_m, with_coverage,
                             geo, ends, points, near_d2, near_w2, near_k, out[first + b])
+        if upright_part >= 0:  # after the views, as likelihood.upright_terms is added to them
+            k = upright_part
+            for b in range(n_block):
+                up = Rg[b, k, 2, 0] * upright_axis[0] + Rg[b, k, 2, 1] * upright_axis[1] + Rg[b, k, 2, 2] * upright_axis[2]
+                out[first + b, k] += -0.5 * (math.acos(min(max(up, -1.0), 1.0)) / sigma_upright) ** 2
     return out

@@ -277,6 +277,9 @@ class EdgeRegionLikelihood:
             self._model_arrays = (parents, offsets, dof_kind, dof_axis, dof_part, *kernels.shape_arrays(model))
             self._rig_arrays = kernels.rig_arrays(rig)
             self._samples = kernels.sample_layout(self.layout.edge_s, self.layout.region_s, self.layout.region_q)
+            head = model.part_names.index("head") if settings.sigma_upright > 0 and "head" in model.part_names else -1
+            axis = model.parts[head].axis if head >= 0 else (0.0, 0.0, 1.0)
+            self._upright_arrays = (head, np.asarray(axis, dtype=np.float64), settings.sigma_upright or 1.0)
         if backend == "cuda":
             from markerless import cuda_kernels
 
@@ -289,7 +292,7 @@ class EdgeRegionLikelihood:
             terms = edge_region_terms(proj, obs, self.settings)
             if self.coverage:
                 terms += coverage_terms(proj, foreground_samples(obs.masks, self.settings.n_coverage), self.settings)
-            return terms
+            return terms + self._upright(states)
         from markerless import kernels
 
         s = self.settings
@@ -303,13 +306,17 @@ class EdgeRegionLikelihood:
                 self._gpu.set_frame(*self._frame[1:])
         states = np.ascontiguousarray(states, dtype=np.float64)
         if self.backend == "cuda":
-            return self._gpu(states, s.sigma_g, s.sigma_r, s.sigma_m, self.coverage)
+            return self._gpu(states, s.sigma_g, s.sigma_r, s.sigma_m, self.coverage) + self._upright(states)
         _, edges, regions, pixels_u, pixels_v, n_pixels = self._frame
         return by_blocks(
             kernels.likelihood_parts, states, *self._model_arrays, *self._rig_arrays, *self._samples,
             len(self.layout.edge_s), edges, regions, s.sigma_g, s.sigma_r, pixels_u, pixels_v, n_pixels, s.sigma_m,
-            self.coverage,
+            self.coverage, *self._upright_arrays,
         )
+
+    def _upright(self, states: np.ndarray) -> np.ndarray | float:
+        """The head's upright prior (N, K) where the settings ask for it (the numba kernel adds its own)."""
+        return upright_terms(self.model, states, self.settings.sigma_upright) if self.settings.sigma_upright > 0 else 0.0
 
     def __call__(self, states: np.ndarray, obs: Observation) -> LikelihoodResult:
         states = np.atleast_2d(np.asarray(states, float))
@@ -317,8 +324,6 @@ class EdgeRegionLikelihood:
         parts = np.concatenate([self._terms(states[i : i + step], obs) for i in range(0, len(states), step)])
         if obs.keypoints is not None:
             parts += keypoint_terms(self.model, self.rig, states, obs.keypoints, self.settings)
-        if self.settings.sigma_upright > 0:
-            parts += upright_terms(self.model, states, self.settings.sigma_upright)
         return LikelihoodResult(total=parts.sum(axis=1), parts=parts)
 
 
