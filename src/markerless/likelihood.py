@@ -38,6 +38,11 @@ beside eq. (3): log-likelihoods add, as for independent evidence. Each joint's
 penalty is charged to the part that moves it (the one it ends, or the parent of
 the one it starts), so the hierarchical filter's per-part terms see it.
 
+Both hold the head upright with a prior (:func:`upright_terms`, ``sigma_upright``):
+−½ (θ / σ)², θ the head's tilt from the world's vertical, added to the head
+part's λ_k. It is not evidence from the image; a round head's outline pins its
+tilt poorly, and people carry the head upright in space.
+
 Map values are read by bilinear interpolation; samples outside the image count
 as background (0).
 
@@ -47,6 +52,8 @@ References
   Human Motion Capture", 2009, eq. (3).
 - J. Deutscher, A. Blake, I. Reid, "Articulated body motion capture by annealed
   particle filtering", CVPR 2000.
+- T. Pozzo, A. Berthoz, L. Lefort, "Head stabilization during various locomotor
+  tasks in humans", Experimental Brain Research 82, 1990.
 """
 
 from __future__ import annotations
@@ -218,7 +225,8 @@ def upright_terms(model: BodyModel, states: np.ndarray, sigma: float) -> np.ndar
 
     People hold the head upright in space while they walk, run or hop (Pozzo, Berthoz &
     Lefort 1990); the silhouettes alone pin its tilt poorly, as a head's outline is
-    round. states (N, D).
+    round. states (N, D). The numba kernel adds the same inside
+    (:func:`markerless.kernels.likelihood_parts`).
     """
     out = np.zeros((len(states), model.K))
     if "head" not in model.part_names:
