@@ -219,6 +219,11 @@ def keypoint_terms(model: BodyModel, rig: Rig, states: np.ndarray, keypoints: Ke
     return -0.5 * settings.keypoint_weight * (per_joint @ charge)
 
 
+def head_part(model: BodyModel) -> int:
+    """The index of the model's part named "head", or −1 where it has none."""
+    return model.part_names.index("head") if "head" in model.part_names else -1
+
+
 def upright_terms(model: BodyModel, states: np.ndarray, sigma: float) -> np.ndarray:
     """(N, K): −½ (θ / σ)², θ the angle of the head's axis (neck to the top of the head) from the
     world's vertical, charged to the head part; zeros where the model has no head.
@@ -229,9 +234,9 @@ def upright_terms(model: BodyModel, states: np.ndarray, sigma: float) -> np.ndar
     (:func:`markerless.kernels.likelihood_parts`).
     """
     out = np.zeros((len(states), model.K))
-    if "head" not in model.part_names:
+    k = head_part(model)
+    if k < 0:
         return out
-    k = model.part_names.index("head")
     R = part_poses_fast(model, states)[0][:, k]  # (N, 3, 3)
     up = R[:, 2] @ np.asarray(model.parts[k].axis, float)  # (N,) the world z of the head's axis
     out[:, k] = -0.5 * (np.arccos(np.clip(up, -1.0, 1.0)) / sigma) ** 2
@@ -285,7 +290,7 @@ class EdgeRegionLikelihood:
             self._model_arrays = (parents, offsets, dof_kind, dof_axis, dof_part, *kernels.shape_arrays(model))
             self._rig_arrays = kernels.rig_arrays(rig)
             self._samples = kernels.sample_layout(self.layout.edge_s, self.layout.region_s, self.layout.region_q)
-            head = model.part_names.index("head") if settings.sigma_upright > 0 and "head" in model.part_names else -1
+            head = head_part(model) if settings.sigma_upright > 0 else -1  # -1: the kernel adds no prior
             axis = model.parts[head].axis if head >= 0 else (0.0, 0.0, 1.0)
             self._upright_arrays = (head, np.asarray(axis, dtype=np.float64), settings.sigma_upright or 1.0)
         if backend == "cuda":
