@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from markerless.body import joint_positions, load_preset
+from markerless.body.fit import fit_pose
 from markerless.body.kinematics import standing_height
 from markerless.cameras import default_rig
 from markerless.cli import app
@@ -346,6 +347,26 @@ def test_a_track_knocked_off_its_person_finds_him_again(jump, tmp_path):
     assert not found.lost[:20].any() and found.recovered[20:30].any() and not lost.recovered.any()
     with np.load(tmp_path / "on" / "track.npz") as npz:
         np.testing.assert_array_equal(npz["recovered"], found.recovered)
+
+
+def test_a_search_for_a_lost_person_counts_its_evaluations_when_it_finds_nothing_better(jump):
+    from markerless.filters.base import StepResult
+    from markerless.likelihood import FrameScore, make_likelihood
+    from markerless.observe import iter_observations
+    from markerless.track import _Recovery
+
+    seq, config = open_sequence(jump), TrackConfig()
+    _, truth = read_joints_csv(jump / "groundtruth.csv")
+    model = load_preset(config.body)
+    state = fit_pose(model, truth[0])
+    recovery = _Recovery(config, model, seq.rig, state)
+    recovery.detector.update = lambda *_: True  # lost
+    _, obs = next(iter(iter_observations(seq, config.observe_params, list(seq.camera_names), 0, 1)))
+    score = FrameScore(make_likelihood(config.likelihood, model, seq.rig, config.likelihood_settings), obs)
+    step = StepResult(estimate=state, log_likelihood=1e9, n_evaluations=836)  # nothing can score higher
+    kept, (_, lost, recovered) = recovery.after_step(0, step, obs, score, None, None)
+    assert lost and not recovered and np.array_equal(kept.estimate, state)
+    assert kept.n_evaluations > 836 + 1000  # the search's own evaluations, though it kept nothing
 
 
 def test_a_resumed_run_with_a_recovery_is_the_uninterrupted_one(jump, tmp_path):

@@ -417,8 +417,10 @@ class _Recovery:
         if self._prior is None:
             self._prior = prior_states(self.model)
         found = recover(score, self.model, self.rig, obs.masks, self.last_good, self._prior, self.rng, frame=f)
-        if found is None or found.log_likelihood <= step.log_likelihood:
+        if found is None:
             return step, (off, True, False)
+        if found.log_likelihood <= step.log_likelihood:  # its evaluations count, kept or not
+            return replace(step, n_evaluations=step.n_evaluations + found.evaluations), (off, True, False)
         flt.initialise(found.state, rng)  # the filter starts again from the person found
         self.detector.found(found.log_likelihood)
         self.last_good = found.state
