@@ -52,6 +52,7 @@ from typing import Literal
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
 from markerless.schema import ODD_OR_OFF, check_value
 
@@ -195,13 +196,13 @@ def keep_touching(mask: np.ndarray, region: np.ndarray, radius: int = 0) -> np.n
     box = _foreground_box(mask.view(np.uint8))
     if box is None:
         return mask
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask[box].view(np.uint8), connectivity=8,
-                                                          ltype=cv2.CV_32S)
+    # the labels alone: OpenCV's statistics cost 7x the labelling, and the boxes are needed only here and there
+    n, labels = cv2.connectedComponents(mask[box].view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     keep = np.zeros(n, dtype=bool)
     keep[labels[region[box]]] = True
     keep[0] = False  # the background
     if radius > 0 and not keep[1:].all():
-        _keep_within(keep, labels, stats, (box[0].start, box[1].start), region, radius)
+        _keep_within(keep, labels, _component_boxes(labels, n), (box[0].start, box[1].start), region, radius)
     if not keep.any() or keep[1:].all():
         return mask
     out = np.zeros_like(mask)
@@ -209,25 +210,36 @@ def keep_touching(mask: np.ndarray, region: np.ndarray, radius: int = 0) -> np.n
     return out
 
 
-def _keep_within(keep: np.ndarray, labels: np.ndarray, stats: np.ndarray, corner: tuple[int, int],
+def _component_boxes(labels: np.ndarray, n: int) -> np.ndarray:
+    """(n, 4) int ``(left, top, width, height)`` of each label of ``labels (h, w)`` in ``0 .. n-1``, as
+    ``cv2.connectedComponentsWithStats`` gives its first four columns (row 0, the background: zeros)."""
+    boxes = np.zeros((n, 4), dtype=np.int64)
+    for c, found in enumerate(ndimage.find_objects(labels, max_label=n - 1), start=1):  # one pass over the labels
+        if found is not None:
+            rows, cols = found
+            boxes[c] = cols.start, rows.start, cols.stop - cols.start, rows.stop - rows.start
+    return boxes
+
+
+def _keep_within(keep: np.ndarray, labels: np.ndarray, boxes: np.ndarray, corner: tuple[int, int],
                  region: np.ndarray, radius: int) -> None:
     """Set ``keep[c]`` for each component ``c`` not yet kept that lies within ``radius`` of ``region``.
 
-    ``labels (h, w)`` and ``stats (n, 5)`` as ``cv2.connectedComponentsWithStats``
-    gives them for the mask's box, whose top-left pixel is ``corner`` (row, column)
-    of the image; ``region (H, W)`` bool, the whole image. A component whose box,
+    ``labels (h, w)`` the components of the mask's box, whose top-left pixel is
+    ``corner`` (row, column) of the image, and ``boxes (n, 4)`` their boxes
+    (:func:`_component_boxes`); ``region (H, W)`` bool, the whole image. A component whose box,
     grown by the radius, holds none of the region's box is skipped without dilating.
     """
     H, W = region.shape
     rx, ry, rw, rh = cv2.boundingRect(region.view(np.uint8))
-    x0, y0 = stats[:, 0] + corner[1] - radius, stats[:, 1] + corner[0] - radius  # (n,) in the image
-    x1, y1 = x0 + stats[:, 2] + 2 * radius, y0 + stats[:, 3] + 2 * radius
+    x0, y0 = boxes[:, 0] + corner[1] - radius, boxes[:, 1] + corner[0] - radius  # (n,) in the image
+    x1, y1 = x0 + boxes[:, 2] + 2 * radius, y0 + boxes[:, 3] + 2 * radius
     near = (x0 < rx + rw) & (x1 > rx) & (y0 < ry + rh) & (y1 > ry) & ~keep
     near[0] = False
     disc = _disc(radius)
     for c in np.flatnonzero(near):  # the few components by the body that miss its projection
         rows, cols = slice(max(y0[c], 0), min(y1[c], H)), slice(max(x0[c], 0), min(x1[c], W))
-        left, top, width, height = stats[c, :4]  # the component's own box, in the mask's box
+        left, top, width, height = boxes[c]  # the component's own box, in the mask's box
         own = np.zeros((rows.stop - rows.start, cols.stop - cols.start), np.uint8)
         r, q = top + corner[0] - rows.start, left + corner[1] - cols.start  # ... and in the window
         own[r:r + height, q:q + width] = labels[top:top + height, left:left + width] == c
