@@ -176,6 +176,11 @@ def test_keep_near_drops_a_second_person_and_remakes_the_maps() -> None:
     np.testing.assert_array_equal(keep_near(observe_frame(other), person, radii=radii).masks, person)
     same = observe_frame(person)
     assert keep_near(same, regions) is same and keep_near(same, person, radii=radii) is same
+    before = observe_frame(other)
+    inside = keep_near(before, person, radii=radii, in_place=True)  # the stream's own, changed where it loses
+    assert inside is before
+    for got, expected in zip((inside.masks, *inside.padded_maps()), (kept.masks, *kept.padded_maps())):
+        np.testing.assert_array_equal(got, expected)
 
 
 def test_a_camera_whose_plate_cannot_be_learnt_falls_back_on_mog_with_a_warning(tmp_path) -> None:

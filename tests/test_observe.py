@@ -36,6 +36,7 @@ from markerless.observe import (
     mask_source,
     observe_frame,
     region_map,
+    remask,
 )
 
 H, W = 240, 320
@@ -537,6 +538,26 @@ def test_image_edges_inside_the_silhouette_join_the_gradient_map() -> None:
     kept = keep_near(observe_frame(other[None], edges_in_image=[image_edges(gray)]), region)
     np.testing.assert_array_equal(kept.masks[0], mask)
     np.testing.assert_array_equal(kept.edges, seen.edges)
+
+
+@pytest.mark.parametrize("blur", [0, 3])
+def test_remask_makes_the_maps_of_the_new_masks_in_place(blur) -> None:
+    """Views given new foreground in place have the maps a new observation of those masks has, bit for bit."""
+    rng = np.random.default_rng(5)
+    masks = ndimage.binary_dilation(rng.random((3, H, W)) > 0.997, np.ones((1, 9, 9), bool))  # blobs
+    gray = (rng.random((3, H, W)) * 255).astype(np.uint8)
+    inner = [image_edges(g) for g in gray[:2]] + [None]
+    new = masks.copy()
+    new[0, :, : W // 2] = False  # lose foreground
+    new[2, 100:140, 150:200] = True  # gain some
+    for before, after in ((masks, new), (list(masks[:2]) + [masks[2, :200, :300]], list(new[:2]) + [new[2, :200, :300]])):
+        obs = observe_frame(before, region_blur=blur, edges_in_image=inner[:2] + [None])
+        edges, regions = obs.padded_maps()
+        assert remask(obs, {0: after[0], 2: after[2]}, region_blur=blur) is obs
+        want = observe_frame(after, region_blur=blur, edges_in_image=inner[:2] + [None])
+        for got, expected in zip((obs.masks, *obs.padded_maps()), (want.masks, *want.padded_maps())):
+            np.testing.assert_array_equal(got, expected)
+        assert obs.padded_maps()[0] is edges and obs.padded_maps()[1] is regions  # the same arrays
 
 
 def test_views_of_different_sizes_keep_their_own_maps() -> None:

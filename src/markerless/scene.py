@@ -61,12 +61,14 @@ EXCLUDE_MARGIN = 0.15
 height: generous, for clothes and hair the model lacks and for the light track's errors."""
 
 
-def near_model(obs: Observation, model: BodyModel, state: np.ndarray, rig: Rig, config: TrackConfig) -> Observation:
-    """``obs`` with only the foreground near ``state (D,)``'s projection (setting ``near_model``; 0: ``obs``)."""
+def near_model(obs: Observation, model: BodyModel, state: np.ndarray, rig: Rig, config: TrackConfig,
+               in_place: bool = False) -> Observation:
+    """``obs`` with only the foreground near ``state (D,)``'s projection (setting ``near_model``; 0: ``obs``).
+    ``in_place``: ``obs`` itself is changed, for a caller that does not use it again (:func:`keep_near`)."""
     if config.near_model <= 0:
         return obs
     silhouettes = render_silhouettes(model, state, rig)  # (V, H, W)
-    return keep_near(obs, silhouettes, config.observe_params, region_radii(silhouettes, config.near_model))
+    return keep_near(obs, silhouettes, config.observe_params, region_radii(silhouettes, config.near_model), in_place)
 
 
 def _frame_range(sequence: Sequence, config: TrackConfig) -> tuple[int, int]:
@@ -88,7 +90,8 @@ def _locate(sequence: Sequence, views: list[str], plates: dict[str, np.ndarray],
     start, _ = _frame_range(sequence, config)
     stream = iter_observations(sequence, light.observe_params, views, start, int(frames.max()) + 1, plates)
     for f, obs in prefetch(stream):
-        previous = flt.step(FrameScore(likelihood, near_model(obs, model, previous, rig, light))).estimate
+        obs = near_model(obs, model, previous, rig, light, in_place=True)  # the stream's, used once
+        previous = flt.step(FrameScore(likelihood, obs)).estimate
         if f in wanted:
             found[f] = previous
     return found

@@ -146,7 +146,7 @@ def body_shape(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, 
     stop = min(config.start + config.shape_frames, sequence.n_frames)
     frames, previous = [], state0
     for _, obs in iter_observations(sequence, config.observe_params, views, config.start, stop, plates):
-        obs = near_model(obs, model, previous, rig, config)  # as the run sees it: foreground near the body
+        obs = near_model(obs, model, previous, rig, config, in_place=True)  # as the run sees it: near the body
         previous = flt.step(FrameScore(likelihood, obs)).estimate
         frames.append((obs, previous))
 
@@ -635,7 +635,7 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
         previous = np.asarray(recorder.lists["states"][-1]) if done else state0
         for f, obs in prefetch(observations):  # the next frame is read while this one is tracked
             threads.update(f - config.start)
-            obs = near_model(obs, model, previous, rig, config)  # drop foreground far from the body
+            obs = near_model(obs, model, previous, rig, config, in_place=True)  # drop what is far from the body
             if f == pose.frame and pose.source == "file" and config.anchor_start:
                 obs.keypoints = projected_keypoints(rig, pose.joints)  # the user's joints, as evidence
             elif config.keypoints:

@@ -40,7 +40,7 @@ from markerless.observe.foreground import (
 )
 from markerless.observe.keypoints import KeypointFrame, choose_person, frame_keypoints, projected_keypoints
 from markerless.observe.maps import (
-    Observation, common_frame, edge_map, edge_normaliser, image_edges, observe_frame, region_map,
+    Observation, common_frame, edge_map, edge_normaliser, image_edges, observe_frame, region_map, remask,
 )
 from markerless.observe.background import BackgroundParams, LearntPlate, learn_plate, sample_frames, temporal_median
 from markerless.observe.stream import ObserveParams, iter_observations, keep_near, mask_source, prefetch
@@ -79,6 +79,7 @@ __all__ = [
     "observe_frame",
     "prefetch",
     "region_map",
+    "remask",
     "sample_frames",
     "temporal_median",
 ]

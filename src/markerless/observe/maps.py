@@ -46,7 +46,7 @@ from markerless.observe.keypoints import KeypointFrame
 from markerless.schema import ODD, ODD_OR_OFF, check_value
 
 __all__ = ["INNER_CANNY", "INNER_ERODE", "Observation", "common_frame", "edge_map", "edge_normaliser", "image_edges",
-           "observe_frame", "region_map"]
+           "observe_frame", "region_map", "remask"]
 
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
@@ -375,13 +375,53 @@ def observe_frame(
     inner = None if edges_in_image is None else list(edges_in_image)
     if inner is not None and len(inner) != V:
         raise ValueError(f"edges_in_image must hold one entry per view ({V}), got {len(inner)}")
-    if sizes is None:
-        _fill_edge_maps(masks, edges, edge_ksize, edge_sigma, normalise=True, inner=inner)
-        regions[...] = region_map(masks, region_blur)
-    else:
-        for v, (w, h) in enumerate(sizes.tolist()):  # each view at its own size
-            own = np.ascontiguousarray(masks[v, :h, :w])
-            _fill_edge_maps(own[None], edges[v : v + 1, :h, :w], edge_ksize, edge_sigma, normalise=True,
-                            inner=None if inner is None else inner[v : v + 1])
-            regions[v, :h, :w] = region_map(own, region_blur)
+    _fill_maps(masks, sizes, edges, regions, range(V), edge_ksize, edge_sigma, region_blur, inner)
     return Observation(masks=masks, edges=edges, regions=regions, padded=padded, sizes=sizes, image_edges=inner)
+
+
+def _fill_maps(masks: np.ndarray, sizes: np.ndarray | None, edges: np.ndarray, regions: np.ndarray | None, views,
+               edge_ksize: int, edge_sigma: float, region_blur: int, inner: list | None) -> None:
+    """Write the maps of ``views`` (indices) of ``masks (V, H, W)`` bool into ``edges`` and ``regions``
+    (V, H, W) float32 (None: the edge maps alone), whose edge maps of those views are zeros beforehand;
+    ``sizes`` (V, 2) each view's own, or None where all are H×W; ``inner`` as :func:`observe_frame`'s
+    ``edges_in_image``."""
+    for v in views:  # each view at its own size
+        w, h = (masks.shape[2], masks.shape[1]) if sizes is None else sizes[v].tolist()
+        own = masks[v : v + 1] if sizes is None else np.ascontiguousarray(masks[v, :h, :w])[None]
+        _fill_edge_maps(own, edges[v : v + 1, :h, :w], edge_ksize, edge_sigma, normalise=True,
+                        inner=None if inner is None else inner[v : v + 1])
+        if regions is not None and sizes is not None:
+            regions[v, :h, :w] = region_map(own[0], region_blur)
+    if regions is not None and sizes is None:
+        regions[...] = region_map(masks, region_blur)  # every view: blurred, as one image of V channels
+
+
+def remask(obs: Observation, masks: dict[int, np.ndarray], edge_ksize: int = 13, edge_sigma: float = 0.0,
+           region_blur: int = 0) -> Observation:
+    """``obs`` with the foreground of some views replaced and their maps made again, **in place**.
+
+    masks: view index -> ``(H_v, W_v)`` bool, that view's new foreground. The maps
+    are those :func:`observe_frame` makes of the new masks, bit for bit (the same
+    settings, and ``obs.image_edges``), without new arrays of every view: for a
+    caller that no longer needs ``obs`` as it was (the tracking loop, whose
+    stream's observation is used once). Only the old and the new foreground's boxes
+    are written, so that the untouched zeros stay unwritten. Returns ``obs``.
+    """
+    views = sorted(masks)
+    for v in views:
+        W, H = obs.sizes[v]
+        old, new = obs.masks[v, :H, :W], np.asarray(masks[v], dtype=bool)
+        box = _edge_box(old, edge_ksize)  # the old edge map is zero beyond it
+        if box is not None:
+            obs.edges[v][box] = 0.0
+        if region_blur <= 1:  # the region map is the mask: write it where either holds foreground
+            both = _edge_box(old | new, 1)
+            if both is not None:
+                obs.regions[v][both] = new[both]
+        old[...] = new
+    sizes = None if (obs.sizes == obs.sizes[0]).all() else obs.sizes
+    _fill_maps(obs.masks, sizes, obs.edges, obs.regions if region_blur > 1 else None, views, edge_ksize,
+               edge_sigma, region_blur, obs.image_edges)
+    if obs.padded is not None and not np.shares_memory(obs.padded[0], obs.edges):
+        obs.padded = None  # copies of the old maps: made again on first use
+    return obs

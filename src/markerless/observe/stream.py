@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from markerless.observe.foreground import ForegroundParams, MogForeground, MogParams, PlateForeground, keep_touching
-from markerless.observe.maps import Observation, image_edges, observe_frame
+from markerless.observe.maps import Observation, image_edges, observe_frame, remask
 from markerless.schema import ODD, ODD_OR_OFF, check_fields, setting
 
 if TYPE_CHECKING:
@@ -80,7 +80,7 @@ def mask_source(sequence: Sequence, camera: str) -> Literal["masks", "background
 
 
 def keep_near(obs: Observation, regions: np.ndarray, params: ObserveParams = ObserveParams(),
-              radii: np.ndarray | None = None) -> Observation:
+              radii: np.ndarray | None = None, in_place: bool = False) -> Observation:
     """The observation with only the foreground components that touch ``regions``, in each view.
 
     regions (V, H, W) bool: where the person can be, e.g. the tracked body's
@@ -89,13 +89,18 @@ def keep_near(obs: Observation, regions: np.ndarray, params: ObserveParams = Obs
     None: as given). Each view keeps the components of its mask that touch its
     region (:func:`~markerless.observe.foreground.keep_touching`), and its maps are
     made again from what is kept; the observation itself is returned when nothing
-    is dropped.
+    is dropped. ``in_place``: the views that lose foreground are changed in ``obs``
+    itself (:func:`~markerless.observe.maps.remask`, the same maps), for a caller
+    that does not use ``obs`` as it was again; else a new observation is made.
     """
     own = [obs.view_mask(v) for v in range(obs.n_views)]
     radius = [0] * obs.n_views if radii is None else np.asarray(radii).tolist()
     kept = [keep_touching(m, regions[v, : m.shape[0], : m.shape[1]], radius[v]) for v, m in enumerate(own)]
-    if all(k is m for k, m in zip(kept, own)):  # keep_touching hands back what it leaves alone
+    changed = {v: k for v, (k, m) in enumerate(zip(kept, own)) if k is not m}  # keep_touching hands back the rest
+    if not changed:
         return obs
+    if in_place:
+        return remask(obs, changed, params.edge_ksize, params.edge_sigma, params.region_blur)
     return observe_frame(kept, params.edge_ksize, params.edge_sigma, params.region_blur, obs.image_edges)
 
 
