@@ -145,7 +145,7 @@ def body_shape(sequence: Sequence, views: tuple[str, ...], config: TrackConfig, 
     likelihood = make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device)
     stop = min(config.start + config.shape_frames, sequence.n_frames)
     frames, previous = [], state0
-    for _, obs in iter_observations(sequence, config.observe_params, views, config.start, stop, plates):
+    for _, obs in prefetch(iter_observations(sequence, config.observe_params, views, config.start, stop, plates)):
         obs = near_model(obs, model, previous, rig, config, in_place=True)  # as the run sees it: near the body
         previous = flt.step(FrameScore(likelihood, obs)).estimate
         frames.append((obs, previous))
