@@ -546,15 +546,16 @@ def test_remask_makes_the_maps_of_the_new_masks_in_place(blur) -> None:
     rng = np.random.default_rng(5)
     masks = ndimage.binary_dilation(rng.random((3, H, W)) > 0.997, np.ones((1, 9, 9), bool))  # blobs
     gray = (rng.random((3, H, W)) * 255).astype(np.uint8)
-    inner = [image_edges(g) for g in gray[:2]] + [None]
+    inner = [image_edges(g) for g in gray[:2]] + [None]  # the third view's image not decoded
     new = masks.copy()
     new[0, :, : W // 2] = False  # lose foreground
     new[2, 100:140, 150:200] = True  # gain some
-    for before, after in ((masks, new), (list(masks[:2]) + [masks[2, :200, :300]], list(new[:2]) + [new[2, :200, :300]])):
-        obs = observe_frame(before, region_blur=blur, edges_in_image=inner[:2] + [None])
+    mixed = [list(m[:2]) + [m[2, :200, :300]] for m in (masks, new)]  # the third camera smaller
+    for before, after in ((masks, new), mixed):
+        obs = observe_frame(before, region_blur=blur, edges_in_image=inner)
         edges, regions = obs.padded_maps()
         assert remask(obs, {0: after[0], 2: after[2]}, region_blur=blur) is obs
-        want = observe_frame(after, region_blur=blur, edges_in_image=inner[:2] + [None])
+        want = observe_frame(after, region_blur=blur, edges_in_image=inner)
         for got, expected in zip((obs.masks, *obs.padded_maps()), (want.masks, *want.padded_maps())):
             np.testing.assert_array_equal(got, expected)
         assert obs.padded_maps()[0] is edges and obs.padded_maps()[1] is regions  # the same arrays

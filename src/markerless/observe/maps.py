@@ -405,7 +405,7 @@ def remask(obs: Observation, masks: dict[int, np.ndarray], edge_ksize: int = 13,
     settings, and ``obs.image_edges``), without new arrays of every view: for a
     caller that no longer needs ``obs`` as it was (the tracking loop, whose
     stream's observation is used once). Only the old and the new foreground's boxes
-    are written, so that the untouched zeros stay unwritten. Returns ``obs``.
+    are written: the rest of the arrays' pages are never touched. Returns ``obs``.
     """
     views = sorted(masks)
     for v in views:
