@@ -382,7 +382,7 @@ def observe_frame(
 def _fill_maps(masks: np.ndarray, sizes: np.ndarray | None, edges: np.ndarray, regions: np.ndarray | None, views,
                edge_ksize: int, edge_sigma: float, region_blur: int, inner: list | None) -> None:
     """Write the maps of ``views`` (indices) of ``masks (V, H, W)`` bool into ``edges`` and ``regions``
-    (V, H, W) float32 (None: the edge maps alone), whose edge maps of those views are zeros beforehand;
+    (V, H, W) float32 (None: the edge maps alone), whose maps of those views are zeros beforehand;
     ``sizes`` (V, 2) each view's own, or None where all are H×W; ``inner`` as :func:`observe_frame`'s
     ``edges_in_image``."""
     for v in views:  # each view at its own size
@@ -390,9 +390,14 @@ def _fill_maps(masks: np.ndarray, sizes: np.ndarray | None, edges: np.ndarray, r
         own = masks[v : v + 1] if sizes is None else np.ascontiguousarray(masks[v, :h, :w])[None]
         _fill_edge_maps(own, edges[v : v + 1, :h, :w], edge_ksize, edge_sigma, normalise=True,
                         inner=None if inner is None else inner[v : v + 1])
-        if regions is not None and sizes is not None:
+        if regions is None:
+            continue
+        if region_blur <= 1:  # the region map is the mask: written on its box, the zeros beyond left untouched
+            x, y, bw, bh = cv2.boundingRect(own[0].view(np.uint8))
+            regions[v, y : y + bh, x : x + bw] = own[0, y : y + bh, x : x + bw]
+        elif sizes is not None:
             regions[v, :h, :w] = region_map(own[0], region_blur)
-    if regions is not None and sizes is None:
+    if regions is not None and region_blur > 1 and sizes is None:
         regions[...] = region_map(masks, region_blur)  # every view: blurred, as one image of V channels
 
 
