@@ -159,6 +159,8 @@ class TrackConfig:
     sigma_m: float = setting(LikelihoodSettings.sigma_m, "σ of the mismatch term (silhouette likelihood).", POSITIVE)
     n_edge: int = setting(LikelihoodSettings.n_edge, "Edge samples per part, on each contour line.", COUNT)
     n_region: int = setting(LikelihoodSettings.n_region, "Region samples per part.", COUNT)
+    n_coverage: int = setting(LikelihoodSettings.n_coverage, "Foreground pixels per view that the mismatch term "
+                              "(silhouette likelihood) tests for cover.", COUNT)
     keypoints: bool = setting(False, "Score the projected joints against the 2D keypoints of SEQ/keypoints/<cam>/ "
                               "too (the likelihood's keypoint term; docs/algorithms.md).",
                               cli="--keypoints/--no-keypoints")
@@ -217,7 +219,8 @@ class TrackConfig:
     def likelihood_settings(self) -> LikelihoodSettings:
         """What the likelihood is given."""
         return LikelihoodSettings(sigma_g=self.sigma_g, sigma_r=self.sigma_r, sigma_m=self.sigma_m,
-                                  n_edge=self.n_edge, n_region=self.n_region, sigma_k=self.sigma_k,
+                                  n_edge=self.n_edge, n_region=self.n_region, n_coverage=self.n_coverage,
+                                  sigma_k=self.sigma_k,
                                   keypoint_weight=self.keypoint_weight, sigma_upright=self.sigma_upright)
 
     @property

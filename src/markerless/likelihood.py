@@ -90,7 +90,7 @@ class LikelihoodSettings:
     n_edge: int = setting(8, rule=COUNT)
     n_region: int = setting(12, rule=COUNT)
     sigma_m: float = setting(0.3, rule=POSITIVE)
-    n_coverage: int = setting(200, rule=COUNT)
+    n_coverage: int = setting(800, rule=COUNT)
     chunk: int = setting(2048, rule=COUNT)
     sigma_k: float = setting(10.0, rule=POSITIVE)
     keypoint_weight: float = setting(30.0, rule=POSITIVE)
