@@ -379,25 +379,22 @@ def observe_frame(
     return Observation(masks=masks, edges=edges, regions=regions, padded=padded, sizes=sizes, image_edges=inner)
 
 
-def _fill_maps(masks: np.ndarray, sizes: np.ndarray | None, edges: np.ndarray, regions: np.ndarray | None, views,
+def _fill_maps(masks: np.ndarray, sizes: np.ndarray | None, edges: np.ndarray, regions: np.ndarray, views,
                edge_ksize: int, edge_sigma: float, region_blur: int, inner: list | None) -> None:
     """Write the maps of ``views`` (indices) of ``masks (V, H, W)`` bool into ``edges`` and ``regions``
-    (V, H, W) float32 (None: the edge maps alone), whose maps of those views are zeros beforehand;
-    ``sizes`` (V, 2) each view's own, or None where all are H×W; ``inner`` as :func:`observe_frame`'s
-    ``edges_in_image``."""
+    (V, H, W) float32, whose maps of those views are zeros beforehand; ``sizes`` (V, 2) each view's own,
+    or None where all are H×W; ``inner`` as :func:`observe_frame`'s ``edges_in_image``."""
     for v in views:  # each view at its own size
         w, h = (masks.shape[2], masks.shape[1]) if sizes is None else sizes[v].tolist()
         own = masks[v : v + 1] if sizes is None else np.ascontiguousarray(masks[v, :h, :w])[None]
         _fill_edge_maps(own, edges[v : v + 1, :h, :w], edge_ksize, edge_sigma, normalise=True,
                         inner=None if inner is None else inner[v : v + 1])
-        if regions is None:
-            continue
         if region_blur <= 1:  # the region map is the mask: written on its box, the zeros beyond left untouched
             x, y, bw, bh = cv2.boundingRect(own[0].view(np.uint8))
             regions[v, y : y + bh, x : x + bw] = own[0, y : y + bh, x : x + bw]
         elif sizes is not None:
             regions[v, :h, :w] = region_map(own[0], region_blur)
-    if regions is not None and region_blur > 1 and sizes is None:
+    if region_blur > 1 and sizes is None:
         regions[...] = region_map(masks, region_blur)  # every view: blurred, as one image of V channels
 
 
@@ -409,24 +406,20 @@ def remask(obs: Observation, masks: dict[int, np.ndarray], edge_ksize: int = 13,
     are those :func:`observe_frame` makes of the new masks, bit for bit (the same
     settings, and ``obs.image_edges``), without new arrays of every view: for a
     caller that no longer needs ``obs`` as it was (the tracking loop, whose
-    stream's observation is used once). Only the old and the new foreground's boxes
+    stream's observation is used once). Only the old maps' boxes and the new ones
     are written: the rest of the arrays' pages are never touched. Returns ``obs``.
     """
     views = sorted(masks)
     for v in views:
         W, H = obs.sizes[v]
-        old, new = obs.masks[v, :H, :W], np.asarray(masks[v], dtype=bool)
-        box = _edge_box(old, edge_ksize)  # the old edge map is zero beyond it
+        old = obs.masks[v, :H, :W]
+        box = _edge_box(old, edge_ksize)  # the old maps are zero beyond it (a blurred region map is made anew)
         if box is not None:
             obs.edges[v][box] = 0.0
-        if region_blur <= 1:  # the region map is the mask: write it where either holds foreground
-            both = _edge_box(old | new, 1)
-            if both is not None:
-                obs.regions[v][both] = new[both]
-        old[...] = new
+            obs.regions[v][box] = 0.0
+        old[...] = masks[v]
     sizes = None if (obs.sizes == obs.sizes[0]).all() else obs.sizes
-    _fill_maps(obs.masks, sizes, obs.edges, obs.regions if region_blur > 1 else None, views, edge_ksize,
-               edge_sigma, region_blur, obs.image_edges)
+    _fill_maps(obs.masks, sizes, obs.edges, obs.regions, views, edge_ksize, edge_sigma, region_blur, obs.image_edges)
     if obs.padded is not None and not np.shares_memory(obs.padded[0], obs.edges):
         obs.padded = None  # copies of the old maps: made again on first use
     return obs
