@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -370,6 +371,25 @@ def test_a_search_for_a_lost_person_counts_its_evaluations_when_it_finds_nothing
     kept, (_, lost, recovered) = recovery.after_step(0, step, obs, score, None, None)
     assert lost and not recovered and np.array_equal(kept.estimate, state)
     assert kept.n_evaluations > 836 + 1000  # the search's own evaluations, though it kept nothing
+    wait = config.recover_wait
+    for f in range(1, wait):  # still lost, but no search until `wait` frames after the one that found nothing
+        quiet, (_, lost, _) = recovery.after_step(f, step, obs, score, None, None)
+        assert lost and quiet.n_evaluations == 836
+    again, _ = recovery.after_step(wait, step, obs, score, None, None)
+    assert again.n_evaluations > 836 + 1000
+
+
+def test_a_resumed_lost_track_waits_as_the_uninterrupted_one_did(jump):
+    """The wait after a search that found nothing is rebuilt from the frames recorded before a resume."""
+    from markerless.track import _Recovery
+
+    model = load_preset("default")
+    recovery = _Recovery(TrackConfig(recover_wait=5), model, open_sequence(jump).rig, np.zeros(model.D))
+    lists = {"frames": list(range(14)), "log_likelihood": [-10.0] * 14, "off_silhouettes": [0.0] * 14,
+             "empty_views": [0] * 14, "lost": [False] * 10 + [True] * 4, "recovered": [False] * 14,
+             "states": [np.zeros(model.D)] * 14}
+    recovery.restore(SimpleNamespace(lists=lists), recovery.rng.bit_generator.state)
+    assert recovery.next_search == 15  # searched at frame 10 and found nothing; 11-13 waited
 
 
 def test_a_resumed_run_with_a_recovery_is_the_uninterrupted_one(jump, tmp_path):

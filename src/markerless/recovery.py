@@ -22,7 +22,10 @@ the last good pose and the standing and walking poses of the prior, headings all
 round, annealing and the limb search, keeping a body that faces within 90° of
 the last good one (a person does not turn round between two frames; the
 silhouettes barely tell front from back); the found state replaces the estimate
-when it scores higher, and the filter starts again from it.
+when it scores higher, and the filter starts again from it. A search that finds
+nothing better says the track is where the person can best be found; the frames
+right after look the same, so the next search waits ``wait`` frames (each search
+costs some 10,000 evaluations, a dozen frames of the filter's).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from markerless.body import BodyModel
 from markerless.cameras import Rig
 from markerless.errors import InputError
 from markerless.initialise import InitSettings, PoseSearch, locate_person, search_pose
-from markerless.schema import COUNT, POSITIVE, FRACTION, check_fields, setting
+from markerless.schema import COUNT, FRACTION, NON_NEGATIVE, POSITIVE, check_fields, setting
 from markerless.scoring import ScoreFn
 
 __all__ = ["LostDetector", "RecoverySettings", "joints_off_silhouettes", "recover"]
@@ -52,6 +55,8 @@ class RecoverySettings:
     drop: float = setting(1.0, "... and by at least this many log units.", POSITIVE)
     off_fraction: float = setting(0.5, "Lost when more than this fraction of the joints is off the silhouettes.",
                                   FRACTION)
+    wait: int = setting(10, "Frames after a search that found nothing better before the next search (0: a search on "
+                        "every lost frame).", NON_NEGATIVE)
     search: InitSettings = field(default_factory=lambda: InitSettings(headings=8, sectors=4, seeds=6, layers=5,
                                                                       particles=200, limb_draws=80, limb_rounds=2))
 

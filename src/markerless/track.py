@@ -48,7 +48,7 @@ from markerless.likelihood import FrameScore, make_likelihood
 from markerless.observe import KeypointFrame, frame_keypoints, iter_observations, prefetch, projected_keypoints
 from markerless.outline import render_silhouettes
 from markerless.initialise import prior_states, silhouette_dice
-from markerless.recovery import LostDetector, joints_off_silhouettes, recover
+from markerless.recovery import LostDetector, RecoverySettings, joints_off_silhouettes, recover
 from markerless.shape import fit_radii
 from markerless.threads import ThreadGovernor
 from markerless.scene import learn_plates, near_model, read_plates
@@ -401,9 +401,11 @@ class _Recovery:
     def __init__(self, config: TrackConfig, model: BodyModel, rig, state0: np.ndarray) -> None:
         self.enabled = config.recover and len(rig) >= 2
         self.model, self.rig, self.seed = model, rig, config.seed
-        self.detector = LostDetector()
+        self.settings = RecoverySettings(wait=config.recover_wait)
+        self.detector = LostDetector(self.settings)
         self.rng = np.random.default_rng([config.seed, RECOVER_STREAM])
         self.last_good = state0
+        self.next_search = 0  # the first frame a search may run: ``wait`` frames after one that found nothing better
         self._prior: np.ndarray | None = None
 
     def after_step(self, f: int, step, obs, score, flt, rng) -> tuple[object, tuple[float, bool, bool]]:
@@ -414,13 +416,17 @@ class _Recovery:
         if not self.detector.update(step.log_likelihood, off):
             self.last_good = step.estimate
             return step, (off, False, False)
+        if f < self.next_search:  # lost, but the last search found nothing better a moment ago
+            return step, (off, True, False)
         if self._prior is None:
             self._prior = prior_states(self.model)
-        found = recover(score, self.model, self.rig, obs.masks, self.last_good, self._prior, self.rng, frame=f)
-        if found is None:
-            return step, (off, True, False)
-        if found.log_likelihood <= step.log_likelihood:  # its evaluations count, kept or not
-            return replace(step, n_evaluations=step.n_evaluations + found.evaluations), (off, True, False)
+        found = recover(score, self.model, self.rig, obs.masks, self.last_good, self._prior, self.rng,
+                        self.settings, frame=f)
+        if found is None or found.log_likelihood <= step.log_likelihood:
+            self.next_search = f + self.settings.wait
+            if found is None:
+                return step, (off, True, False)
+            return replace(step, n_evaluations=step.n_evaluations + found.evaluations), (off, True, False)  # counted
         flt.initialise(found.state, rng)  # the filter starts again from the person found
         self.detector.found(found.log_likelihood)
         self.last_good = found.state
@@ -432,9 +438,9 @@ class _Recovery:
         """The detector and last good state as they were after the recorder's frames (a resumed run)."""
         self.rng.bit_generator.state = rng_state
         lists = recorder.lists
-        for ll, off, empty, lost, found, x in zip(lists["log_likelihood"], lists["off_silhouettes"],
-                                                   lists["empty_views"], lists["lost"], lists["recovered"],
-                                                   lists["states"]):
+        for f, ll, off, empty, lost, found, x in zip(lists["frames"], lists["log_likelihood"],
+                                                      lists["off_silhouettes"], lists["empty_views"], lists["lost"],
+                                                      lists["recovered"], lists["states"]):
             if not self.enabled or empty:
                 continue
             if found:
@@ -443,6 +449,8 @@ class _Recovery:
                 self.detector.update(ll, off)
             if not lost or found:
                 self.last_good = np.asarray(x)
+            elif f >= self.next_search:  # lost, searched and not found
+                self.next_search = f + self.settings.wait
 
 
 CHECKPOINT = "checkpoint"
