@@ -52,7 +52,7 @@ from unseen.sequence import TRUTH
 
 EXPERIMENT = "unseen"
 FILTERS = ("hpf", "condensation", "apf")
-TARGETS = {"mean_mm": 45.0, "walking_mm": 35.0, "joint_mm": 80.0, "ahead": 0.8, "frame0_mm": 10.0}
+TARGETS = {"mean_mm": 45.0, "walking_mm": 35.0, "joint_mm": 80.0, "ahead": 0.8, "frame0_mm": 10.0, "evaluations": 850}
 """Issue 21's "done when" for this family: 4 views, at most 850 evaluations per frame, seeds 0-2."""
 
 
@@ -272,6 +272,9 @@ class UnseenReport:
                          _met(share >= TARGETS["ahead"] and ahead_mean)])
         rows.append([f"frame-0 error from the true init_joints.csv ≤ {TARGETS['frame0_mm']:g} mm", f"{frame0.mean:.1f} mm",
                      _met(frame0.mean <= TARGETS["frame0_mm"])])
+        evals = self.cell(hpf, self.names, "evaluations_per_frame")  # lost-track searches included
+        rows.append([f"at most {TARGETS['evaluations']} evaluations per frame (lost-track searches included)",
+                     f"{evals.mean:.0f}", _met(evals.mean <= TARGETS["evaluations"])])
         return md_table(["target (issue 21)", "measured (HPF, 4 views)", "met"], rows)
 
     def markdown(self, command: str, outputs: tuple[Path, ...] = ()) -> str:
