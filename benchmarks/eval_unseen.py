@@ -37,12 +37,14 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy.stats import spearmanr
 
-from _common import use_mocap_dir
+from _common import truth_errors, use_mocap_dir
 from make_sequences import cache_root, code_hash
 from make_unseen import RECIPES, Family, UnseenRecipe, ensure_family, load_family, recipe_record
 from markerless.config import TrackConfig
 from markerless.errors import InputError
+from markerless.io.joints_csv import read_joints_csv
 from markerless.io.sequence import open_sequence
 from markerless.joints import JOINT_NAMES
 from markerless.metrics import Spread, spread
@@ -52,8 +54,10 @@ from unseen.sequence import TRUTH
 
 EXPERIMENT = "unseen"
 FILTERS = ("hpf", "condensation", "apf")
-TARGETS = {"mean_mm": 45.0, "walking_mm": 35.0, "joint_mm": 80.0, "ahead": 0.8, "frame0_mm": 10.0, "evaluations": 850}
-"""Issue 21's "done when" for this family: 4 views, at most 850 evaluations per frame, seeds 0-2."""
+TARGETS = {"mean_mm": 45.0, "walking_mm": 35.0, "joint_mm": 80.0, "ahead": 0.8, "frame0_mm": 10.0, "evaluations": 850,
+           "spearman": 0.5}
+"""Issue 21's "done when" for this family: 4 views, at most 850 evaluations per frame, seeds 0-2; and issue 23's
+for the joint spread."""
 
 
 def labels(filters: tuple[str, ...]) -> dict[str, str]:
@@ -251,7 +255,30 @@ class UnseenReport:
         return md_table(["sequence", "foreground from", "mask IoU, headline views (mean over frames)", "worst view",
                          "the tracker's model at the true pose: precision / recall", "HPF: precision / recall"], rows)
 
-    def targets(self, frame0: Spread) -> str:
+    def spread_table(self) -> tuple[str, float]:
+        """Per sequence (its seeds pooled), the Spearman rank correlation between the hierarchical filter's joint
+        spread (``track.npz`` ``joint_spread_mm``, F × J) and its true joint errors; and over every run pooled."""
+        pairs = {}
+        for r in self.records("HPF"):
+            if r.sequence in self.names and r.seed in self.seeds:
+                with np.load(r.folder / "track.npz", allow_pickle=False) as npz:
+                    spread_mm = np.asarray(npz["joint_spread_mm"], float)
+                frames, joints = read_joints_csv(r.folder / "joints3d.csv")
+                error = truth_errors(self.r.sequences[r.sequence][1], frames, joints)
+                pairs.setdefault(r.sequence, []).append((spread_mm.ravel(), error.ravel()))
+        rows = []
+        for name in self.names:
+            if name in pairs:
+                s, e = (np.concatenate(x) for x in zip(*pairs[name]))
+                rows.append([name, f"{spearmanr(s, e).statistic:.2f}", f"{s.mean():.1f}", f"{e.mean():.1f}"])
+        every = [p for name in pairs for p in pairs[name]]
+        s, e = (np.concatenate(x) for x in zip(*every)) if every else (np.zeros(0), np.zeros(0))
+        pooled = float(spearmanr(s, e).statistic) if s.size > 1 else float("nan")
+        rows.append(["**family**", f"**{pooled:.3f}**", f"{s.mean():.1f}" if s.size else "n/a",
+                     f"{e.mean():.1f}" if e.size else "n/a"])
+        return md_table(["sequence", "Spearman, spread against error", "mean spread mm", "mean error mm"], rows), pooled
+
+    def targets(self, frame0: Spread, spearman: float) -> str:
         hpf = "HPF"
         mean, walk = self.cell(hpf, self.names), self.cell(hpf, self.walking())
         joints = {j: self.cell(hpf, self.names, lambda r, j=j: r.metrics["per_joint_mm"][j]).mean for j in JOINT_NAMES}
@@ -275,7 +302,9 @@ class UnseenReport:
         evals = self.cell(hpf, self.names, "evaluations_per_frame")  # lost-track searches included
         rows.append([f"at most {TARGETS['evaluations']} evaluations per frame (lost-track searches included)",
                      f"{evals.mean:.0f}", _met(evals.mean <= TARGETS["evaluations"])])
-        return md_table(["target (issue 21)", "measured (HPF, 4 views)", "met"], rows)
+        rows.append([f"joint spread against the true error: Spearman ≥ {TARGETS['spearman']:g} (issue 23)",
+                     f"{spearman:.3f}", _met(spearman >= TARGETS["spearman"])])
+        return md_table(["target (issue 21; the last, issue 23)", "measured (HPF, 4 views)", "met"], rows)
 
     def markdown(self, command: str, outputs: tuple[Path, ...] = ()) -> str:
         """The section; ``outputs``: files this run writes, not counted as uncommitted changes."""
@@ -316,8 +345,15 @@ class UnseenReport:
                  "`init_joints.csv` as `markerless track` fits it, posed by least squares on each frame's true "
                  "joints: the ceiling of those columns for this model) beside the hierarchical filter's.\n")
         L.append(self.iou_table() + "\n")
+        L.append("### The joint spread against the true error\n")
+        L.append("The hierarchical filter's per-joint spread (`track.npz` `joint_spread_mm`, `joint_spread.csv`: how far "
+                 "the states the likelihood could not tell apart move each joint, markerless.confidence) against its "
+                 "true error, ranked over every frame and joint: Spearman's ρ, each sequence's seeds pooled, then every "
+                 "run pooled.\n")
+        table, spearman = self.spread_table()
+        L.append(table + "\n")
         L.append("### Targets\n")
-        L.append(self.targets(frame0) + "\n")
+        L.append(self.targets(frame0, spearman) + "\n")
         return "\n".join(L)
 
 

@@ -73,6 +73,39 @@ def run_one(job: tuple[str, int, str, int]) -> dict:
     return record
 
 
+def first_pose_runs(names: list[str], root: Path, seeds: list[int], frames: int, jobs: int = 2) -> list[dict]:
+    """:func:`run_one` for every (sequence, seed), two at a time in fresh processes, from the cache where done."""
+    import multiprocessing
+
+    runs = cache_root() / "first_pose" / code_hash()
+    tag = hashlib.sha1(str(root.resolve()).encode()).hexdigest()[:8]  # runs of another root are others
+    job_list = [(str(root / n), s, str(runs / f"{n}_{s}_{frames}_{tag}"), frames) for n in names for s in seeds]
+    # spawned, not forked: a caller may already have started numba's threads (reproduce_paper.py)
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(run_one, job_list))
+
+
+def markdown(records: list[dict], frames: int) -> str:
+    """The per-run table and issue 22's two figures, in Markdown."""
+    lines = [f"| sequence | seed | first pose, mean joint error mm | body | agreement | ambiguous | "
+             f"tracked from the true init, last {TAIL} frames mm | from the found pose mm | difference mm |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in records:
+        lines.append(f"| {r['sequence']} | {r['seed']} | {r['init_error_mm']:.1f} | {r['body']} | "
+                     f"{r['agreement']:.2f} | {'yes' if r['ambiguous'] else 'no'} | {r['given_mm']:.1f} | "
+                     f"{r['found_mm']:.1f} | {r['found_mm'] - r['given_mm']:+.1f} |")
+    init = np.array([r["init_error_mm"] for r in records])
+    diff = np.array([r["found_mm"] - r["given_mm"] for r in records])
+    lines += ["", f"- First pose within 50 mm: {np.mean(init <= 50):.0%} of {len(records)} (target 90 %); "
+                  f"median {np.median(init):.1f} mm."]
+    if frames:
+        found = np.array([r["found_mm"] for r in records])
+        lines.append(f"- Track from the found pose within 10 mm of the track from the true init: "
+                     f"{np.mean(diff <= 10):.0%} (mean difference {diff.mean():+.1f} mm); "
+                     f"from the found pose, mean {found.mean():.1f} mm over the last {TAIL} frames.")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_sequence_arguments(parser)
@@ -82,29 +115,10 @@ def main(argv: list[str] | None = None) -> int:
     names = rendered_names(args.sequences, args.family, root)
     if not names:
         return 2
-    runs = cache_root() / "first_pose" / code_hash()
-    tag = hashlib.sha1(str(root.resolve()).encode()).hexdigest()[:8]  # runs of another root are others
-    jobs = [(str(root / n), s, str(runs / f"{n}_{s}_{args.frames}_{tag}"), args.frames)
-            for n in names for s in args.seeds]
-    with ProcessPoolExecutor(args.jobs) as pool:
-        records = list(pool.map(run_one, jobs))
-    print(f"runs: {runs}; 4 views {', '.join(HEADLINE)}, TrackConfig defaults, frames 0-{args.frames - 1}\n")
-    print(f"| sequence | seed | first pose, mean joint error mm | body | agreement | ambiguous | "
-          f"tracked from the true init, last {TAIL} frames mm | from the found pose mm | difference mm |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for r in records:
-        print(f"| {r['sequence']} | {r['seed']} | {r['init_error_mm']:.1f} | {r['body']} | {r['agreement']:.2f} | "
-              f"{'yes' if r['ambiguous'] else 'no'} | {r['given_mm']:.1f} | {r['found_mm']:.1f} | "
-              f"{r['found_mm'] - r['given_mm']:+.1f} |")
-    init = np.array([r["init_error_mm"] for r in records])
-    diff = np.array([r["found_mm"] - r["given_mm"] for r in records])
-    print(f"\nfirst pose within 50 mm: {np.mean(init <= 50):.0%} of {len(records)} (target 90 %); "
-          f"median {np.median(init):.1f} mm")
-    if args.frames:
-        found = np.array([r["found_mm"] for r in records])
-        print(f"track from the found pose within 10 mm of the track from the true init: "
-              f"{np.mean(diff <= 10):.0%} (mean difference {diff.mean():+.1f} mm); from the found pose, "
-              f"mean {found.mean():.1f} mm over the last {TAIL} frames")
+    records = first_pose_runs(names, root, args.seeds, args.frames, args.jobs)
+    print(f"runs: {cache_root() / 'first_pose' / code_hash()}; 4 views {', '.join(HEADLINE)}, TrackConfig defaults, "
+          f"frames 0-{args.frames - 1}\n")
+    print(markdown(records, args.frames), end="")
     return 0
 
 

@@ -45,6 +45,38 @@ def find_real_dir() -> Path | None:
     return None
 
 
+def real_table(seq: Path, seeds: list[int], no_init: bool = False, facing: str = "", refine: bool = False,
+               out: Path | None = None) -> str:
+    """Track ``seq`` once per seed (runs in ``out``, else a temporary folder) and return the Markdown table of
+    their distances to the peer (module docstring), a row per seed and their mean."""
+    _, peer = read_joints_csv(seq / "peer_manual.csv")
+    lines = ["| seed | frame 0 (mm) | all frames (mm) | farthest joints (mm, all frames) | mean spread (mm) | "
+             "precision | recall |", "|---|---|---|---|---|---|---|"]
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="markerless-real-") as tmp:
+        root = out or Path(tmp)
+        tracked = without_init(seq, root / "without_init" / seq.name) if no_init else seq
+        for seed in seeds:
+            run = root / f"seed{seed}"
+            track_sequence(tracked, run, TrackConfig(seed=seed, facing=facing), overwrite=True)
+            if refine:
+                run = refine_run(run, root / f"seed{seed}_refined", overwrite=True).out
+            result = load_run(run)
+            metrics = evaluate_run(run, seq)
+            d = np.linalg.norm(result.joints3d - peer[result.frames], axis=-1)  # (F, J)
+            per_joint = d.mean(axis=0)
+            far = ", ".join(f"{JOINT_NAMES[j]} {per_joint[j]:.0f}" for j in np.argsort(-per_joint)[:3])
+            rows.append((d[0].mean(), d.mean(), result.arrays["joint_spread_mm"].mean(), metrics.precision,
+                         metrics.recall))
+            lines.append(f"| {seed} | {d[0].mean():.1f} | {d.mean():.1f} | {far} | {rows[-1][2]:.0f} | "
+                         f"{metrics.precision:.3f} | {metrics.recall:.3f} |")
+    r = np.array(rows)
+    sd = r.std(axis=0, ddof=1) if len(r) > 1 else np.zeros(r.shape[1])
+    lines.append(f"| mean ± std | {r[:, 0].mean():.1f} ± {sd[0]:.1f} | {r[:, 1].mean():.1f} ± {sd[1]:.1f} | | "
+                 f"{r[:, 2].mean():.0f} | {r[:, 3].mean():.3f} | {r[:, 4].mean():.3f} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -58,35 +90,11 @@ def main(argv: list[str] | None = None) -> int:
     if seq is None or not (seq / "calibration.toml").is_file():
         print("no real recording: pass --real-dir (shared/data/README.md)", file=sys.stderr)
         return 2
-    _, peer = read_joints_csv(seq / "peer_manual.csv")
     facing = f", --facing {args.facing}" if args.facing else ""
     refined = ", refined (markerless refine)" if args.refine else ""
     print(f"{seq.name}, TrackConfig defaults{', no init_joints.csv' if args.no_init else ''}{facing}{refined}, "
-          f"{machine()}\n")
-    print("| seed | frame 0 (mm) | all frames (mm) | farthest joints (mm, all frames) | mean spread (mm) | "
-          "precision | recall |\n|---|---|---|---|---|---|---|")
-    rows = []
-    with tempfile.TemporaryDirectory(prefix="markerless-real-") as tmp:
-        root = args.out or Path(tmp)
-        tracked = without_init(seq, root / "without_init" / seq.name) if args.no_init else seq
-        for seed in args.seeds:
-            out = root / f"seed{seed}"
-            track_sequence(tracked, out, TrackConfig(seed=seed, facing=args.facing), overwrite=True)
-            if args.refine:
-                out = refine_run(out, root / f"seed{seed}_refined", overwrite=True).out
-            result = load_run(out)
-            metrics = evaluate_run(out, seq)
-            d = np.linalg.norm(result.joints3d - peer[result.frames], axis=-1)  # (F, J)
-            per_joint = d.mean(axis=0)
-            far = ", ".join(f"{JOINT_NAMES[j]} {per_joint[j]:.0f}" for j in np.argsort(-per_joint)[:3])
-            rows.append((d[0].mean(), d.mean(), result.arrays["joint_spread_mm"].mean(), metrics.precision,
-                         metrics.recall))
-            print(f"| {seed} | {d[0].mean():.1f} | {d.mean():.1f} | {far} | {rows[-1][2]:.0f} | "
-                  f"{metrics.precision:.3f} | {metrics.recall:.3f} |", flush=True)
-    r = np.array(rows)
-    sd = r.std(axis=0, ddof=1) if len(r) > 1 else np.zeros(r.shape[1])
-    print(f"| mean ± std | {r[:, 0].mean():.1f} ± {sd[0]:.1f} | {r[:, 1].mean():.1f} ± {sd[1]:.1f} | | "
-          f"{r[:, 2].mean():.0f} | {r[:, 3].mean():.3f} | {r[:, 4].mean():.3f} |")
+          f"{machine()}\n", flush=True)
+    print(real_table(seq, args.seeds, args.no_init, args.facing, args.refine, args.out), end="")
     return 0
 
 

@@ -28,7 +28,13 @@ read when the script runs):
    Condensation's N = E and the APF's N = E / L.
 4. **The unseen family** (``benchmarks/eval_unseen.py``, docs/unseen.md): another
    body, renderer and rigs, mirrored motion; the same filters at equal
-   evaluations, in a section of its own at the end (``--no-unseen`` leaves it out).
+   evaluations, in a section of its own (``--no-unseen`` leaves it out, and 5 with it).
+5. **Starting from the images** (issue 22, ``benchmarks/first_pose.py``): on the
+   unseen family, the first pose found without ``init_joints.csv`` and a track
+   started from it against the track given the true one; and **the real
+   recording** (issue 23, ``benchmarks/real.py``) from its ``init_joints.csv`` and
+   without it, where ``../shared/data/real/pose2sim-static`` is present. Not in
+   ``--quick``.
 
 Each run (one sequence, one configuration, one seed) is tracked by
 :func:`markerless.track.track_sequence`, scored by
@@ -1118,12 +1124,45 @@ def main(argv: list[str] | None = None) -> int:
         from make_unseen import load_family
         section = evaluate(load_family(), args.quick, seeds=seeds, fresh=args.fresh, command=command,
                            outputs=(args.doc, args.figures), log=lambda m: print("  " + m))
+        if not args.quick:  # issues 22 and 23: from the images alone, on the same family and the real recording
+            section += "\n" + start_section(seeds)
         with args.doc.open("a") as fh:
             fh.write("\n" + section + "\n")
     print(f"wrote {args.doc} and figures in {args.figures} in {(time.perf_counter() - t0) / 60:.1f} min")
     for line in report.findings:
         print("  - " + line)
     return 0
+
+
+def start_section(seeds: list[int]) -> str:
+    """Issue 22's and 23's runs from the images alone: the unseen family's first poses and the tracks from them
+    (``first_pose.py --family``), and the real recording with and without its ``init_joints.csv``."""
+    from first_pose import first_pose_runs, markdown
+    from make_unseen import load_family
+    from real import find_real_dir, real_table
+
+    frames, listed = 60, " ".join(map(str, seeds))
+    names = [r.name for r in load_family().sequences]
+    L = ["## Starting from the images alone (issues 22 and 23)\n",
+         f"Without `init_joints.csv`, on the unseen family's sequences above, 4 views C1-C4, seeds "
+         f"{', '.join(map(str, seeds))} (`python benchmarks/first_pose.py --family --seeds {listed}`): the first pose "
+         "that `markerless init` finds at frame 0 (its mean joint error against the truth; `agreement` and "
+         f"`ambiguous` are what it reports), then the first {frames} frames tracked twice, from the true "
+         "`init_joints.csv` and without it, as `markerless track` runs them; the error of each over the last 20 of "
+         "those frames. Issue 22's targets: the first pose within 50 mm on at least 90 % of the sequences, and the "
+         "run without an init file within 10 mm of the run given the true one.\n",
+         markdown(first_pose_runs(names, cache_root() / "unseen", seeds, frames), frames)]
+    real = find_real_dir()
+    if real is None:
+        return "\n".join(L + ["The real recording (`../shared/data/real/pose2sim-static`) is absent here.\n"])
+    L += ["### The real recording\n",
+          f"`{real.name}` (a man standing still in a T-pose, 4 cameras, 11 frames; no ground truth): the distance of "
+          "the tracked joints to the hand-annotated peer `peer_manual.csv`, which its maker puts at 2-4 cm "
+          f"(`python benchmarks/real.py --seeds {listed}`, and with `--no-init`). Issue 23's target: without "
+          "`init_joints.csv`, frame 0 within 60 mm of the peer.\n",
+          "From `init_joints.csv`:\n", real_table(real, seeds),
+          "Without it, the first pose found from the images:\n", real_table(real, seeds, no_init=True)]
+    return "\n".join(L)
 
 
 def plan_seeds(recipes: Recipes) -> list[int]:
