@@ -64,7 +64,7 @@ def test_the_spread_grows_where_the_silhouettes_cannot_tell():
     elbow's ratio is 1.08). At the defaults (200 + 450 and the compass search) the contrast is
     lost in this scene: the ratios fall to 0.9-1.1 over 16
     seeds (docs/tuning.md, "A compass search after the fine level"), while on the unseen family the
-    spread's Spearman against the error is 0.46 (docs/results.md, "The head held upright")."""
+    spread's Spearman against the error is 0.46 (docs/results-history.md, "The head held upright")."""
     model, rig = load_preset("default"), default_rig(4)
     lik = SilhouetteLikelihood(model, rig, LikelihoodSettings(sigma_upright=0.0))
     settings = hpf_settings(TrackConfig(coarse=300, fine=500, descent_rounds=0, coarse_descent_rounds=0,
