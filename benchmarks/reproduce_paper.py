@@ -1027,7 +1027,9 @@ class Report:
             "Algorithm 1 as written: eq. 8, one fine round, D = diag(δ), A = 0.2, no exploration, no limb search, no feedback), "
             "M = (E − U − 1) / "
             "passes (U: distinct coarse states per frame; the tree rule scores the fine set once per tree depth). "
-            f"{self.scope('test')}.\n")
+            "ms/frame is the filter's own time per frame as each run recorded it, on the machine named above but not "
+            "always idle (the records were made over several sessions, at times beside other jobs): a rough guide; "
+            f"docs/performance.md has idle timings. {self.scope('test')}.\n")
         add(self.equal_table("test") + "\n")
         if tune:
             add(f"Tuning set ({self.scope('tuning')}):\n")
