@@ -873,7 +873,8 @@ class Report:
         return ", ".join(f"{j} {mean[j]:.0f}" for j in sorted(mean, key=mean.get, reverse=True)[:n]) + " mm"
 
     def targets(self) -> str:
-        """Issue 5's targets: the measured value, met or not, and what limits it (from the runs)."""
+        """Issue 5's targets, and issue 21's for one view: the measured value, met or not, and what limits it
+        (from the runs)."""
         test, p = self.sets["test"], self.plan["paper"]
         walking = [n for n in test if self.r.sequences[n][0].action.split(" (")[0] == "walk"]
         default = TrackConfig()
@@ -902,6 +903,11 @@ class Report:
                      f"the model at the true pose reaches {r_true:.3f}: "
                      + ("the target is above what this body model can cover of these masks" if r_true < 0.90
                         else "the search, not the model, falls short")])
+        both = prec.mean >= 0.85 and rec.mean >= 0.80
+        rows.append([f"1 view ({p['view']}), Table 2's HPF {c} + {f}: recall ≥ 0.80 at precision ≥ 0.85 (issue 21)",
+                     f"{rec.format(3)} at {prec.format(3)}", "yes" if both else "no",
+                     f"the model at the true pose: recall {r_true:.3f} at precision {p_true:.3f}"
+                     + (", below the target: a ceiling of this body model on these masks" if r_true < 0.80 else "")])
         return md_table(["target", "measured", "met", "what limits it"], rows)
 
     def curve(self) -> str:
@@ -1062,7 +1068,7 @@ class Report:
             f"`{default.aggregation}`, `{default.likelihood}` likelihood); the other filters matched to each budget's "
             f"measured evaluations as above. {self.scope('test')}; error bars: std over seeds.\n")
         add(curve_table + "\n")
-        add("## Targets (issue 5)\n")
+        add("## Targets (issues 5 and 21)\n")
         add(f"The hierarchical filter at `TrackConfig`'s defaults for the 3D targets (the reference of the equal-evaluation "
             f"tables, `{default.likelihood}` likelihood), and Table 2's monocular setting for precision and recall "
             f"({self.scope('test')}).\n")
