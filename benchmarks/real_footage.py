@@ -1,11 +1,11 @@
 """Issue 23 on the unseen family: no plates, a distractor, and the joint spread, against the exact truth.
 
-    python benchmarks/real_footage.py u_catch_noplates_distractor u_catch u_turn_noplates u_turn --seeds 0 1 2
+    python benchmarks/real_footage.py u_turn_noplates u_turn u_catch_distractor u_catch --seeds 0 1 2
     python benchmarks/real_footage.py --family --seeds 0       # every sequence of benchmarks/unseen.toml
-    python benchmarks/real_footage.py u_catch_noplates_distractor --set near_model=0   # one setting changed
+    python benchmarks/real_footage.py u_catch_distractor --set near_model=0   # one setting changed
 
 Each sequence (a folder of ``$MARKERLESS_CACHE/unseen``, rendered by ``make_unseen.py``;
-the no-plates-and-distractor variant with ``--variants``) is tracked with ``TrackConfig``'s
+the variants without plates and with a second moving figure with ``--variants``) is tracked with ``TrackConfig``'s
 defaults on its four headline views C1-C4, once per seed, into
 ``$MARKERLESS_CACHE/real_footage/<code hash>/<sequence>_<seed>`` (reused when complete).
 While it tracks, a collector compares each frame's foreground, *as the tracker used it*
@@ -64,9 +64,42 @@ def run_one(job: tuple[str, int, str, dict]) -> dict:
     return record
 
 
-def main(argv: list[str] | None = None) -> int:
+def footage_runs(names: list[str], seeds: list[int], settings: dict | None = None, jobs: int = 2) -> list[dict]:
+    """:func:`run_one` for every (sequence, seed) with ``settings`` over the defaults, two at a time in fresh
+    processes, from the cache where done."""
+    import multiprocessing
+
+    settings = settings or {}
+    tag = "".join(f"_{k}={v}" for k, v in sorted(settings.items()))
+    runs = cache_root() / "real_footage" / code_hash()
+    job_list = [(str(cache_root() / "unseen" / n), s, str(runs / f"{n}_{s}{tag}"), settings) for n in names
+                for s in seeds]
+    # spawned, not forked: a caller may already have started numba's threads (reproduce_paper.py)
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(run_one, job_list))
+
+
+def markdown(records: list[dict], names: list[str], seeds: list[int]) -> str:
+    """Per sequence: the 3D error, the mask IoU per headline view and the spread's Spearman; then all runs pooled."""
     from scipy.stats import spearmanr
 
+    lines = ["| sequence | 3D error mm (seeds " + ", ".join(map(str, seeds)) + ") | mask IoU C1-C4 | "
+             "spread vs error, Spearman |", "|---|---|---|---|"]
+    for n in names:
+        mine = [r for r in records if r["sequence"] == n]
+        err = np.array([np.mean(r["error_mm"]) for r in mine])
+        iou = np.mean([np.mean(r["iou"], axis=0) for r in mine], axis=0)
+        sd = f" ± {err.std(ddof=1):.1f}" if len(err) > 1 else ""
+        lines.append(f"| {n} | {err.mean():.1f}{sd} | {' '.join(f'{v:.3f}' for v in iou)} | "
+                     f"{np.mean([r['spearman'] for r in mine]):.2f} |")
+    s = np.concatenate([np.ravel(r["spread_mm"]) for r in records])
+    e = np.concatenate([np.ravel(r["error_mm"]) for r in records])
+    lines += ["", f"Spearman of the joint spread with the joint error, all {len(records)} runs pooled "
+                  f"({e.size} frame-joint pairs): {spearmanr(s, e).statistic:.3f}."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sequences", nargs="*", help="folder names under $MARKERLESS_CACHE/unseen")
     parser.add_argument("--family", action="store_true", help="every [[sequence]] of benchmarks/unseen.toml")
@@ -78,29 +111,12 @@ def main(argv: list[str] | None = None) -> int:
     from markerless.config import parse_assignments
 
     settings = parse_assignments(args.set, sweep=False, option="--set")
-    tag = "".join(f"_{k}={v}" for k, v in sorted(settings.items()))
-    root = cache_root() / "unseen"
-    names = rendered_names(args.sequences, args.family, root, marker="recipe.json")
+    names = rendered_names(args.sequences, args.family, cache_root() / "unseen", marker="recipe.json")
     if not names:
         return 2
-    runs = cache_root() / "real_footage" / code_hash()
-    jobs = [(str(root / n), s, str(runs / f"{n}_{s}{tag}"), settings) for n in names for s in args.seeds]
-    with ProcessPoolExecutor(args.jobs) as pool:
-        records = list(pool.map(run_one, jobs))
-    print(f"runs: {runs}; settings: {settings or 'TrackConfig defaults'}\n")
-    print("| sequence | 3D error mm (seeds " + ",".join(map(str, args.seeds)) + ") | mask IoU C1-C4 | "
-          "spread vs error, Spearman |\n|---|---|---|---|")
-    for n in names:
-        mine = [r for r in records if r["sequence"] == n]
-        err = np.array([np.mean(r["error_mm"]) for r in mine])
-        iou = np.mean([np.mean(r["iou"], axis=0) for r in mine], axis=0)
-        sd = f" ± {err.std(ddof=1):.1f}" if len(err) > 1 else ""
-        print(f"| {n} | {err.mean():.1f}{sd} | {' '.join(f'{v:.3f}' for v in iou)} | "
-              f"{np.mean([r['spearman'] for r in mine]):.2f} |")
-    s = np.concatenate([np.ravel(r["spread_mm"]) for r in records])
-    e = np.concatenate([np.ravel(r["error_mm"]) for r in records])
-    print(f"\nSpearman of the joint spread with the joint error, all {len(records)} runs pooled "
-          f"({e.size} frame-joint pairs): {spearmanr(s, e).statistic:.3f}")
+    records = footage_runs(names, args.seeds, settings, args.jobs)
+    print(f"runs: {cache_root() / 'real_footage' / code_hash()}; settings: {settings or 'TrackConfig defaults'}\n")
+    print(markdown(records, names, args.seeds), end="")
     return 0
 
 

@@ -31,8 +31,9 @@ read when the script runs):
    evaluations, in a section of its own (``--no-unseen`` leaves it out, and 5 with it).
 5. **Starting from the images** (issue 22, ``benchmarks/first_pose.py``): on the
    unseen family, the first pose found without ``init_joints.csv`` and a track
-   started from it against the track given the true one; and **the real
-   recording** (issue 23, ``benchmarks/real.py``) from its ``init_joints.csv`` and
+   started from it against the track given the true one; two of its sequences
+   without plates or with a second person in view (``benchmarks/real_footage.py``);
+   and **the real recording** (issue 23, ``benchmarks/real.py``) from its ``init_joints.csv`` and
    without it, where ``../shared/data/real/pose2sim-static`` is present. Not in
    ``--quick``.
 
@@ -1144,10 +1145,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def start_section(seeds: list[int]) -> str:
     """Issue 22's and 23's runs from the images alone: the unseen family's first poses and the tracks from them
-    (``first_pose.py --family``), and the real recording with and without its ``init_joints.csv``."""
+    (``first_pose.py --family``), two of its sequences without plates or with a second person
+    (``real_footage.py``), and the real recording with and without its ``init_joints.csv``."""
     from first_pose import first_pose_runs, markdown
-    from make_unseen import load_family
+    from make_unseen import ensure_family, load_family
     from real import find_real_dir, real_table
+    from real_footage import footage_runs, markdown as footage_markdown
 
     frames, listed = 60, " ".join(map(str, seeds))
     names = [r.name for r in load_family().sequences]
@@ -1160,6 +1163,22 @@ def start_section(seeds: list[int]) -> str:
          "those frames. Issue 22's targets: the first pose within 50 mm on at least 90 % of the sequences, and the "
          "run without an init file within 10 mm of the run given the true one.\n",
          markdown(first_pose_runs(names, cache_root() / "unseen", seeds, frames), frames)]
+    pairs = (("u_turn_noplates", "u_turn"), ("u_catch_distractor", "u_catch"))
+    footage = [n for pair in pairs for n in pair]
+    ensure_family(load_family(), names=footage, variants=True)  # the variants: make_unseen.py --variants
+    records = footage_runs(footage, seeds)
+    L += ["### Without plates, and a second person in view\n",
+          f"`python benchmarks/real_footage.py {' '.join(footage)} --seeds {listed}`: `u_turn_noplates` is `u_turn` "
+          "drawn without background plates and with the person in view from the first frame (the tracker learns "
+          "plates from the video, docs/algorithms.md, \"Foreground\"); `u_catch_distractor` is `u_catch` with a "
+          "second person walking farther off, whom two of its cameras see (docs/unseen.md). Mask IoU: the foreground as the tracker used it (only "
+          "the components near the body) against the exact masks. Issue 23's target: within 15 mm of the run with "
+          "plates.\n",
+          footage_markdown(records, footage, seeds)]
+    for variant, base in pairs:
+        error = {n: np.mean([np.mean(r["error_mm"]) for r in records if r["sequence"] == n]) for n in (variant, base)}
+        L.append(f"- `{variant}` against `{base}`: {error[variant] - error[base]:+.1f} mm.")
+    L.append("")
     real = find_real_dir()
     if real is None:
         return "\n".join(L + ["The real recording (`../shared/data/real/pose2sim-static`) is absent here.\n"])
