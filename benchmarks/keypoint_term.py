@@ -76,6 +76,38 @@ def triangulated_error(linked: Path, folder: Path, views: tuple[str, ...]) -> fl
     return float(np.nanmean(truth_errors(folder, [0], tri.joints[None])))
 
 
+def keypoint_table(seqs: list[tuple[str, Path, tuple[str, ...]]], settings: list[dict], seeds: list[int],
+                   frames: int | None = None, no_init: bool = False, log=lambda line: None) -> tuple[str, np.ndarray]:
+    """Track every (name, folder, views) of ``seqs`` with each of ``settings`` and seed, given synthetic keypoints
+    (module docstring): the Markdown table, and (S, K, 4) the mean over seeds of :func:`score` per sequence and
+    setting. ``log`` receives each sequence's row as it is done."""
+    head = " | ".join(f"{json.dumps(s)} mean / wrists mm" for s in settings)
+    tri_head = " triangulated frame 0, mm |" if no_init else ""
+    lines = [f"| sequence | {head} |{tri_head}", f"|---|{'---|' * (len(settings) + bool(tri_head))}"]
+    table = np.zeros((len(seqs), len(settings), 4))
+    with tempfile.TemporaryDirectory(prefix="markerless-kp-") as tmp:
+        for i, (name, folder, views) in enumerate(seqs):
+            linked = with_keypoints(folder, Path(tmp) / name, frames, init=not no_init)
+            for k, extra in enumerate(settings):
+                runs = []
+                for seed in seeds:
+                    out = Path(tmp) / "runs" / f"{name}_{k}_{seed}"
+                    config = replace(TrackConfig(views=views, seed=seed, stop=frames), **extra)
+                    track_sequence(linked, out, config)
+                    runs.append(score(out, folder))
+                table[i, k] = np.mean(runs, axis=0)
+            cells = " | ".join(f"{m:.1f} / {w:.1f}" for m, w, *_ in table[i])
+            tri = f" {triangulated_error(linked, folder, views):.1f} |" if no_init else ""
+            lines.append(f"| {name} | {cells} |{tri}")
+            log(lines[-1])
+    mean = table.mean(axis=0)
+    lines += [f"| **mean** | {' | '.join(f'**{m:.1f} / {w:.1f}**' for m, w, *_ in mean)} |",
+              f"| evaluations per frame | {' | '.join(f'{e:.0f}' for _, _, e, _ in mean)} |",
+              f"| first frame, mean (max) over sequences | "
+              f"{' | '.join(f'{a:.1f} ({b:.1f})' for a, b in zip(mean[:, 3], table[:, :, 3].max(axis=0)))} |"]
+    return "\n".join(lines) + "\n", table
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--settings", nargs="+", default=["{}", '{"keypoints": true}'],
@@ -92,30 +124,11 @@ def main(argv: list[str] | None = None) -> int:
     settings = [json.loads(s) for s in args.settings]
     seqs = chosen_sequences(args.tuning, args.test, args.family, args.only)
     print(f"{'tuning set' if args.tuning else 'test set' if args.test else 'unseen family'}, seeds {args.seeds}, "
-          f"{'all' if args.frames is None else args.frames} frames, keypoints {CORRUPTION}, {machine()}\n")
-    head = " | ".join(f"{json.dumps(s)} mean / wrists mm" for s in settings)
-    tri_head = " triangulated frame 0, mm |" if args.no_init else ""
-    print(f"| sequence | {head} |{tri_head}\n|---|{'---|' * (len(settings) + bool(tri_head))}")
-    table = np.zeros((len(seqs), len(settings), 4))
-    with tempfile.TemporaryDirectory(prefix="markerless-kp-") as tmp:
-        for i, (name, folder, views) in enumerate(seqs):
-            linked = with_keypoints(folder, Path(tmp) / name, args.frames, init=not args.no_init)
-            for k, extra in enumerate(settings):
-                runs = []
-                for seed in args.seeds:
-                    out = Path(tmp) / "runs" / f"{name}_{k}_{seed}"
-                    config = replace(TrackConfig(views=views, seed=seed, stop=args.frames), **extra)
-                    track_sequence(linked, out, config)
-                    runs.append(score(out, folder))
-                table[i, k] = np.mean(runs, axis=0)
-            cells = " | ".join(f"{m:.1f} / {w:.1f}" for m, w, *_ in table[i])
-            tri = f" {triangulated_error(linked, folder, views):.1f} |" if args.no_init else ""
-            print(f"| {name} | {cells} |{tri}", flush=True)
-    mean = table.mean(axis=0)
-    print(f"| **mean** | {' | '.join(f'**{m:.1f} / {w:.1f}**' for m, w, *_ in mean)} |")
-    print(f"| evaluations per frame | {' | '.join(f'{e:.0f}' for _, _, e, _ in mean)} |")
-    print(f"| first frame, mean (max) over sequences | "
-          f"{' | '.join(f'{a:.1f} ({b:.1f})' for a, b in zip(mean[:, 3], table[:, :, 3].max(axis=0)))} |")
+          f"{'all' if args.frames is None else args.frames} frames, keypoints {CORRUPTION}, {machine()}\n",
+          flush=True)
+    text, _ = keypoint_table(seqs, settings, args.seeds, args.frames, args.no_init,
+                             log=lambda line: print(line, file=sys.stderr, flush=True))  # progress
+    print(text, end="")
     return 0
 
 

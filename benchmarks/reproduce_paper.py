@@ -33,7 +33,8 @@ read when the script runs):
    unseen family, the first pose found without ``init_joints.csv`` and a track
    started from it against the track given the true one; two of its sequences
    without plates or with a second person in view (``benchmarks/real_footage.py``);
-   and **the real recording** (issue 23, ``benchmarks/real.py``) from its ``init_joints.csv`` and
+   the family given synthetic 2D keypoints, with and without the keypoint term
+   (``benchmarks/keypoint_term.py``); and **the real recording** (issue 23, ``benchmarks/real.py``) from its ``init_joints.csv`` and
    without it, where ``../shared/data/real/pose2sim-static`` is present. Not in
    ``--quick``.
 
@@ -79,7 +80,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from _common import machine, use_mocap_dir
+from _common import chosen_sequences, machine, use_mocap_dir
 from make_sequences import (RECIPES, Recipes, cache_root, code_hash, ensure_sequences, load_recipes,
                             recipe_record)
 from markerless.body import load_preset
@@ -1146,8 +1147,10 @@ def main(argv: list[str] | None = None) -> int:
 def start_section(seeds: list[int]) -> str:
     """Issue 22's and 23's runs from the images alone: the unseen family's first poses and the tracks from them
     (``first_pose.py --family``), two of its sequences without plates or with a second person
-    (``real_footage.py``), and the real recording with and without its ``init_joints.csv``."""
+    (``real_footage.py``), the family with synthetic keypoints (``keypoint_term.py``), and the real recording
+    with and without its ``init_joints.csv``."""
     from first_pose import first_pose_runs, markdown
+    from keypoint_term import keypoint_table
     from make_unseen import ensure_family, load_family
     from real import find_real_dir, real_table
     from real_footage import footage_runs, markdown as footage_markdown
@@ -1179,6 +1182,20 @@ def start_section(seeds: list[int]) -> str:
         error = {n: np.mean([np.mean(r["error_mm"]) for r in records if r["sequence"] == n]) for n in (variant, base)}
         L.append(f"- `{variant}` against `{base}`: {error[variant] - error[base]:+.1f} mm.")
     L.append("")
+    text, table = keypoint_table(chosen_sequences(False, False, True, []), [{}, {"keypoints": True}], seeds)
+    wrists = table[:, :, 1].mean(axis=0)  # (2,): silhouettes only, with the keypoint term
+    L += ["### Keypoints from a detector\n",
+          "Each sequence of the family given synthetic detections of its true joints in `keypoints/<cam>/` "
+          "(OpenPose BODY_25: no head top; 5 px of noise, 10 % dropouts, 5 % left/right swaps per pair and view, "
+          "`markerless.synth.keypoints`), tracked from its `init_joints.csv` on C1-C4 with the silhouettes alone "
+          "and with the keypoint term beside them (`--keypoints`; `python benchmarks/keypoint_term.py --family "
+          f"--seeds {listed} --settings '{{}}' '{{\"keypoints\": true}}'`). Cells: mean 3D error / the two wrists' "
+          "mean error, mm, the mean over the seeds. Issue 23's target: with the term, the wrists' error at most half "
+          "of the silhouette-only run's.\n",
+          text, f"- The wrists with the keypoint term: {wrists[1] / wrists[0]:.2f} of the silhouette-only run's "
+          f"({wrists[1]:.1f} against {wrists[0]:.1f} mm). These detections are the true joint centres with "
+          "Gaussian noise; a real detector's err together from frame to frame and sit on the body's outline, which "
+          "nothing here measures, so `--keypoints` stays opt-in.\n"]
     real = find_real_dir()
     if real is None:
         return "\n".join(L + ["The real recording (`../shared/data/real/pose2sim-static`) is absent here.\n"])
