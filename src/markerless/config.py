@@ -54,6 +54,7 @@ from markerless.filters.hpf import AGGREGATIONS
 from markerless.io.toml_text import toml_string, toml_value
 from markerless.likelihood import DEVICES, LIKELIHOODS, LikelihoodSettings
 from markerless.observe import ObserveParams
+from markerless.recovery import RecoverySettings
 from markerless.schema import (
     CAMERA_NAMES,
     COUNT,
@@ -199,8 +200,8 @@ class TrackConfig:
     recover: bool = setting(True, "Notice a lost track (its log-likelihood far below its running level, or its "
                             "joints off the silhouettes) and search the frame for the person again "
                             "(markerless.recovery).", cli="--recover/--no-recover", before=False)
-    recover_wait: int = setting(10, "Frames a lost track waits for its next search after one that found nothing "
-                                "better (0: a search on every lost frame).", NON_NEGATIVE, before=0)
+    recover_wait: int = setting(RecoverySettings.wait, "Frames a lost track waits for its next search after one "
+                                "that found nothing better (0: a search on every lost frame).", NON_NEGATIVE, before=0)
     shape_frames: int = setting(10, "Frames tracked first to fit the body's radii to the silhouettes, before the run "
                                 "(markerless.shape; 0: the radii scale with the body's size).", NON_NEGATIVE,
                                 cli="--shape-frames", before=0)
