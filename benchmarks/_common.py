@@ -136,6 +136,15 @@ def chosen_sequences(tuning: bool, test: bool, family: bool,
     return [(n, Path(folder), recipe.headline) for n, (recipe, folder) in done.items()]
 
 
+def spawned_pool(workers: int):
+    """A ``ProcessPoolExecutor`` of ``workers`` processes, spawned rather than forked: the caller may already have
+    started numba's threads (by rendering, or by tracking, as ``reproduce_paper.py`` does), which a fork cannot copy."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+
+
 def linked_copy(folder: Path, into: Path, leave: tuple[str, ...] = ()) -> Path:
     """``folder`` as a folder of links in ``into``, less the entries named in ``leave``."""
     into.mkdir(parents=True, exist_ok=True)

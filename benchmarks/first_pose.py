@@ -29,14 +29,13 @@ import json
 import os
 import sys
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one run per core
 
 import numpy as np  # noqa: E402
 
-from _common import add_sequence_arguments, rendered_names, truth_errors, without_init  # noqa: E402
+from _common import add_sequence_arguments, rendered_names, spawned_pool, truth_errors, without_init  # noqa: E402
 from make_sequences import cache_root, code_hash  # noqa: E402
 
 HEADLINE = ("C1", "C2", "C3", "C4")
@@ -75,13 +74,10 @@ def run_one(job: tuple[str, int, str, int]) -> dict:
 
 def first_pose_runs(names: list[str], root: Path, seeds: list[int], frames: int, jobs: int = 2) -> list[dict]:
     """:func:`run_one` for every (sequence, seed), two at a time in fresh processes, from the cache where done."""
-    import multiprocessing
-
     runs = cache_root() / "first_pose" / code_hash()
     tag = hashlib.sha1(str(root.resolve()).encode()).hexdigest()[:8]  # runs of another root are others
     job_list = [(str(root / n), s, str(runs / f"{n}_{s}_{frames}_{tag}"), frames) for n in names for s in seeds]
-    # spawned, not forked: a caller may already have started numba's threads (reproduce_paper.py)
-    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with spawned_pool(jobs) as pool:
         return list(pool.map(run_one, job_list))
 
 

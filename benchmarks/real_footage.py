@@ -22,14 +22,13 @@ import argparse
 import json
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one run per core
 
 import numpy as np  # noqa: E402
 
-from _common import rendered_names, truth_errors  # noqa: E402
+from _common import rendered_names, spawned_pool, truth_errors  # noqa: E402
 from make_sequences import cache_root, code_hash  # noqa: E402
 
 HEADLINE = ("C1", "C2", "C3", "C4")
@@ -67,15 +66,12 @@ def run_one(job: tuple[str, int, str, dict]) -> dict:
 def footage_runs(names: list[str], seeds: list[int], settings: dict | None = None, jobs: int = 2) -> list[dict]:
     """:func:`run_one` for every (sequence, seed) with ``settings`` over the defaults, two at a time in fresh
     processes, from the cache where done."""
-    import multiprocessing
-
     settings = settings or {}
     tag = "".join(f"_{k}={v}" for k, v in sorted(settings.items()))
     runs = cache_root() / "real_footage" / code_hash()
     job_list = [(str(cache_root() / "unseen" / n), s, str(runs / f"{n}_{s}{tag}"), settings) for n in names
                 for s in seeds]
-    # spawned, not forked: a caller may already have started numba's threads (reproduce_paper.py)
-    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with spawned_pool(jobs) as pool:
         return list(pool.map(run_one, job_list))
 
 

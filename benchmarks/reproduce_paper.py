@@ -34,9 +34,9 @@ read when the script runs):
    started from it against the track given the true one; two of its sequences
    without plates or with a second person in view (``benchmarks/real_footage.py``);
    the family given synthetic 2D keypoints, with and without the keypoint term
-   (``benchmarks/keypoint_term.py``); and **the real recording** (issue 23, ``benchmarks/real.py``) from its ``init_joints.csv`` and
-   without it, where ``../shared/data/real/pose2sim-static`` is present. Not in
-   ``--quick``.
+   (``benchmarks/keypoint_term.py``); and **the real recording** (issue 23,
+   ``benchmarks/real.py``) from its ``init_joints.csv`` and without it, where
+   ``../shared/data/real/pose2sim-static`` is present. Not in ``--quick``.
 
 Each run (one sequence, one configuration, one seed) is tracked by
 :func:`markerless.track.track_sequence`, scored by
@@ -1155,8 +1155,8 @@ def start_section(seeds: list[int]) -> str:
     from real import find_real_dir, real_table
     from real_footage import footage_runs, markdown as footage_markdown
 
-    frames, listed = 60, " ".join(map(str, seeds))
-    names = [r.name for r in load_family().sequences]
+    frames, listed, family = 60, " ".join(map(str, seeds)), load_family()
+    names = [r.name for r in family.sequences]
     L = ["## Starting from the images alone (issues 22 and 23)\n",
          f"Without `init_joints.csv`, on the unseen family's sequences above, 4 views C1-C4, seeds "
          f"{', '.join(map(str, seeds))} (`python benchmarks/first_pose.py --family --seeds {listed}`): the first pose "
@@ -1168,15 +1168,15 @@ def start_section(seeds: list[int]) -> str:
          markdown(first_pose_runs(names, cache_root() / "unseen", seeds, frames), frames)]
     pairs = (("u_turn_noplates", "u_turn"), ("u_catch_distractor", "u_catch"))
     footage = [n for pair in pairs for n in pair]
-    ensure_family(load_family(), names=footage, variants=True)  # the variants: make_unseen.py --variants
+    ensure_family(family, names=footage, variants=True)  # the variants: make_unseen.py --variants
     records = footage_runs(footage, seeds)
     L += ["### Without plates, and a second person in view\n",
           f"`python benchmarks/real_footage.py {' '.join(footage)} --seeds {listed}`: `u_turn_noplates` is `u_turn` "
           "drawn without background plates and with the person in view from the first frame (the tracker learns "
           "plates from the video, docs/algorithms.md, \"Foreground\"); `u_catch_distractor` is `u_catch` with a "
-          "second person walking farther off, whom two of its cameras see (docs/unseen.md). Mask IoU: the foreground as the tracker used it (only "
-          "the components near the body) against the exact masks. Issue 23's target: within 15 mm of the run with "
-          "plates.\n",
+          "second person walking farther off, whom two of its cameras see (docs/unseen.md). Mask IoU: the "
+          "foreground as the tracker used it (only the components near the body) against the exact masks. Issue "
+          "23's target: within 15 mm of the run with plates.\n",
           footage_markdown(records, footage, seeds)]
     for variant, base in pairs:
         error = {n: np.mean([np.mean(r["error_mm"]) for r in records if r["sequence"] == n]) for n in (variant, base)}

@@ -28,17 +28,16 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import multiprocessing
 import json
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")  # before numba is imported: one run per core, in each worker
 
 import numpy as np  # noqa: E402
 
+from _common import spawned_pool  # noqa: E402
 from make_sequences import RECIPE_FILE, RECIPES, cache_root, code_hash, ensure_sequences, load_recipes  # noqa: E402
 
 TUNING_FAMILY = Path(__file__).resolve().with_name("unseen_tuning.toml")
@@ -93,9 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     views = args.views or (["C1", "C2", "C3", "C4"] if args.renderer == "other" else [])  # the family's headline
     renders = {n: json.loads((Path(f) / RECIPE_FILE).read_text())["hash"] for n, f in tuning.items()}
     code = code_hash() + json.dumps(renders, sort_keys=True)  # a re-rendered sequence is tracked again
-    # spawn, not fork: rendering above may have started numba's OpenMP threads, which a fork cannot copy
     first = None  # the first setting's per-seed errors, which the others are paired with
-    with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with spawned_pool(args.workers) as pool:  # rendering above may have started numba's threads
         for text in args.settings:
             settings = {**json.loads(text), "views": views}
             root = runs_root(settings, code)
