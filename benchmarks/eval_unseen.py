@@ -335,7 +335,8 @@ class UnseenReport:
         L.append("### Frame 0: from the true joints\n")
         L.append("The hierarchical filter's 3D error at frame 0, where `init_joints.csv` holds the true joints, and the "
                  "residuals of the tracker's model fitted to them (`track.npz`'s `init_residuals_mm`: what the model can "
-                 "reach at all).\n")
+                 "reach at all). A run reports that fitted pose at the frame the file gives "
+                 "(`TrackConfig.start_as_given`, docs/algorithms.md), so the two agree.\n")
         table, frame0 = self.frame0()
         L.append(table + "\n")
         L.append("### Foreground masks\n")

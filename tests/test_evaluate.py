@@ -88,4 +88,4 @@ def test_condensation_has_no_coarse_fields_but_an_estimate_likelihood(seq, tmp_p
     metrics = evaluate_run(tmp_path, seq)
     assert metrics.coarse_precision is None and metrics.coarse_recall is None
     assert np.isfinite(metrics.per_frame_log_likelihood).all()
-    assert metrics.evaluations_per_frame == 30
+    assert metrics.evaluations_per_frame == pytest.approx(30 + 1 / metrics.frames)  # and the start pose given, once

@@ -69,6 +69,7 @@ def test_every_frame_scores_at_least_as_high_as_in_the_pass_before(seq, forward,
     assert (result.n_frames, result.passes, result.n_from_forward) == (FRAMES, 2, kept.sum())
     assert (which == 1).any() and set(np.unique(which)) <= {0, 1, 2}
     np.testing.assert_array_equal(refined.states[kept], source.states[kept])
+    assert kept[0]  # the start frame's pose is init_joints.csv's (TrackConfig.start_as_given): no pass replaces it
     scores = [_whole_scores(seq, run) for run in (source, one, refined)]
     assert (scores[1] >= scores[0] - 1e-9).all() and (scores[2] >= scores[1] - 1e-9).all()
     np.testing.assert_allclose(refined.joints3d, joint_positions(refined.model, refined.states))

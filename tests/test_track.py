@@ -83,6 +83,21 @@ def test_same_seed_same_output_bit_for_bit(seq, tmp_path):
         np.testing.assert_array_equal(v, _arrays(b)[k], err_msg=k)
 
 
+def test_the_start_frame_reports_the_pose_init_joints_csv_gives(seq, tmp_path):
+    """There the body fitted to the file's joints is the estimate, init_residuals_mm off them; the filter
+    goes on from its own particles, so the later frames are those of a run that reports its own estimate."""
+    given, own = tmp_path / "given", tmp_path / "own"
+    track_sequence(seq, given, TrackConfig(**SMALL, stop=6))
+    track_sequence(seq, own, TrackConfig(**SMALL, stop=6, start_as_given=False))
+    a, b = _arrays(given), _arrays(own)
+    np.testing.assert_array_equal(a["states"][0], a["initial_state"])
+    assert not np.array_equal(b["states"][0], b["initial_state"])
+    np.testing.assert_array_equal(a["states"][1:], b["states"][1:])
+    _, truth = read_joints_csv(seq / "init_joints.csv")
+    np.testing.assert_allclose(np.linalg.norm(a["joints3d"][0] - truth[0], axis=-1), a["init_residuals_mm"],
+                               atol=1e-6)
+
+
 def test_config_round_trip_repeats_the_run(seq, tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     track_sequence(seq, a, TrackConfig(**SMALL, stop=4, filter="condensation", particles=50, views=("C2",)))

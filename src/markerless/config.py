@@ -168,6 +168,10 @@ class TrackConfig:
     anchor_start: bool = setting(False, "At the start frame, score the states against init_joints.csv's joints "
                                  "projected into the views too, as the keypoint term scores detections: the "
                                  "user's joints are evidence of that frame.", cli="--anchor-start/--no-anchor-start")
+    start_as_given: bool = setting(True, "Where init_joints.csv holds the start frame, report the pose it gives "
+                                   "there (the body fitted to its joints, init_residuals_mm off them) rather "
+                                   "than the filter's first estimate; the filter goes on from its own particles "
+                                   "either way.", cli="--start-as-given/--no-start-as-given", before=False)
     sigma_k: float = setting(LikelihoodSettings.sigma_k, "σ_k of the keypoint term, px: the detection error its "
                              "robust penalty treats as small.", POSITIVE)
     keypoint_weight: float = setting(LikelihoodSettings.keypoint_weight, "w of the keypoint term: its weight "

@@ -205,6 +205,8 @@ def refine_run(src: str | Path, out: str | Path, sequence: str | Path | None = N
     frame_spreads = np.asarray(run.arrays["joint_spread_frame_mm"], dtype=np.float64).copy()
     evaluations = np.zeros(run.n_frames, dtype=np.int64)
     plates = read_plates(src)
+    # the start frame's pose is the user's (init_joints.csv, TrackConfig.start_as_given): no pass replaces it
+    given = config.start_as_given and str(run.arrays.get("init_source", "")) == "file"
     for k in range(1, passes + 1):
         backward = k % 2 == 1
         order = np.arange(run.n_frames)[::-1] if backward else np.arange(run.n_frames)  # (F,) rows, in pass order
@@ -215,9 +217,12 @@ def refine_run(src: str | Path, out: str | Path, sequence: str | Path | None = N
                          lambda o, x: likelihood(x, o).total, np.random.default_rng([config.seed, REFINE_STREAM, k]),
                          lambda step, o: step_spread(model, rig, step, o.masks, flt.scored, flt.scored_parts))
         states = done.states[::-1] if backward else done.states
-        rows = order[~done.kept]  # the frames this pass's estimate won
-        source[rows], log_likelihood[rows] = k, done.log_likelihood[~done.kept]
-        frame_spreads[rows] = done.spread[~done.kept]
+        won = ~done.kept & ~(given & (order == 0))  # (F,) in pass order: the frames this pass's estimate won
+        if given:
+            states[0] = run.states[0]
+        rows = order[won]
+        source[rows], log_likelihood[rows] = k, done.log_likelihood[won]
+        frame_spreads[rows] = done.spread[won]
         evaluations[order] += done.n_evaluations
 
     out.mkdir(parents=True, exist_ok=True)

@@ -651,7 +651,12 @@ def _track(seq_path: Path, out: Path, config: TrackConfig, progress, resume: boo
             empty = int((~obs.masks.any(axis=(1, 2))).sum())  # views where the person is not seen
             t0 = time.perf_counter()
             score = FrameScore(likelihood, obs)
-            step, tracked = recovery.after_step(f, flt.step(score), obs, score, flt, rng)
+            step = flt.step(score)
+            if f == pose.frame and pose.source == "file" and config.start_as_given:
+                # the user's pose as far as the body reaches it, scored as the filters score their estimates
+                step = replace(step, estimate=state0.copy(), log_likelihood=float(score(state0[None]).total[0]),
+                               n_evaluations=step.n_evaluations + 1)
+            step, tracked = recovery.after_step(f, step, obs, score, flt, rng)
             dt = time.perf_counter() - t0
             damaged = np.array([(v, f) in sequence.damaged for v in views])
             recorder.append(f, step, obs.masks, dt, empty, damaged, tracked)
