@@ -18,7 +18,7 @@ from markerless.cli import app
 from markerless.config import TrackConfig
 from markerless.dynamics import load_delta
 from markerless.errors import InputError
-from markerless.first_pose import FirstPose, check_init_joints, facing_direction, first_poses
+from markerless.first_pose import FirstPose, check_init_joints, facing_direction, find_first_poses, first_poses
 from markerless.initialise import (
     InitSettings,
     calibration_poses,
@@ -416,3 +416,17 @@ def test_a_resumed_run_with_a_recovery_is_the_uninterrupted_one(jump, tmp_path):
     resumed = track_sequence(jump, tmp_path / "cut", config, resume=True)
     np.testing.assert_array_equal(resumed.states, whole.states)
     np.testing.assert_array_equal(resumed.recovered, whole.recovered)
+
+
+def test_a_person_who_stands_still_is_always_in_doubt_of_his_heading(tmp_path):
+    """Silhouettes of a still person do not tell front from back: without a hint the pose is ambiguous."""
+    joints = np.repeat(motion_joints(gait_motion(n_frames=20, fps=60.0))[:1], 16, axis=0)
+    out = tmp_path / "still"
+    synthesize(joints, 60.0, out, default_rig(4), SynthSettings(masks="exact", seed=6), name="still",
+               rng=np.random.default_rng(6))
+    sequence = open_sequence(out)
+    names = sequence.camera_names
+    pose = find_first_poses(sequence, 0, names, TrackConfig(), np.random.default_rng(0), settings=QUICK)[0][0]
+    assert pose.ambiguous
+    told = TrackConfig(facing="C1")
+    assert not find_first_poses(sequence, 0, names, told, np.random.default_rng(0), settings=QUICK)[0][0].ambiguous

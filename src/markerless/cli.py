@@ -430,7 +430,8 @@ def init_command(
         write_init(target, pose)
         overlay = target.with_name(target.stem + "_overlay.png")
         init_overlay(sequence, tuple(names), model, state, frame, overlay, f"agreement {pose.confidence:.2f}")
-    doubt = (" [yellow]The pose facing the other way scores almost as well: check the overlay; if it faces the "
+    doubt = (" [yellow]The heading may be wrong (a person who stands still looks alike from the front and the "
+             "back, or the pose facing the other way scores almost as well): check the overlay; if it faces the "
              "wrong way, say which way with --facing.[/]" if pose.ambiguous else "")
     console.print(f"frame {frame}: silhouette agreement {pose.confidence:.2f} ({pose.proportions} proportions); "
                   f"wrote [bold]{escape(str(target))}[/] and [bold]{escape(str(overlay))}[/].{doubt}", highlight=False)

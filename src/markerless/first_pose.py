@@ -248,10 +248,11 @@ def find_first_poses(sequence: Sequence, frame: int, views: tuple[str, ...], con
 
     Each body of :func:`~markerless.initialise.sized_bodies` is searched in turn, from the
     same generator. Returns, for each, the pose, the sized model it was found with and its
-    state (D,), the best-scoring first (ties in the bodies' order). A pose is ambiguous
-    when, with no ``facing`` hint, a pose facing the other way, of either body, scores
-    within :data:`~markerless.initialise.AMBIGUOUS_MARGIN` of it. ``motions``: extra prior
-    clips, ``(F, 15, 3)`` joints each.
+    state (D,), the best-scoring first (ties in the bodies' order). With no ``facing`` hint, a
+    pose is ambiguous when the person does not walk (nothing tells front from back) or when a
+    pose facing the other way, of either body, scores within
+    :data:`~markerless.initialise.AMBIGUOUS_MARGIN` of it. ``motions``: extra prior clips,
+    ``(F, 15, 3)`` joints each.
     """
     facing_direction(config.facing, sequence.rig, None)  # a bad hint fails before the search
     rig = sequence.rig.subset(list(views))
@@ -278,9 +279,12 @@ def find_first_poses(sequence: Sequence, frame: int, views: tuple[str, ...], con
             if np.cos(x[other.dof_index("root_yaw")] - state[iyaw]) < 0:
                 rival = max(rival, other_value)
         dice = silhouette_dice(render_silhouettes(model, state, rig), obs.masks)
+        # a person who stands still is always in doubt: the likelihood prefers his true heading to the
+        # twin's by 0.1-0.9 log units, no more than two climbs of one pose differ (docs/tuning.md, "The
+        # heading of a person who stands still")
+        doubt = travel is None or rival > value - AMBIGUOUS_MARGIN
         pose = FirstPose(frame=frame, joints=joint_positions(model, state[None])[0], source="search",
-                         confidence=dice, ambiguous=not config.facing and rival > value - AMBIGUOUS_MARGIN,
-                         proportions=name)
+                         confidence=dice, ambiguous=not config.facing and doubt, proportions=name)
         poses.append((pose, model, state))
     return poses
 

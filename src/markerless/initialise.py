@@ -39,7 +39,10 @@ the foreground of one frame:
    same silhouettes show of a person facing the other way; the twin is refined
    like a sector, and the better of the two wins.
    :attr:`FirstPose.ambiguous` says when the loser scored within
-   :data:`AMBIGUOUS_MARGIN` of the winner.
+   :data:`AMBIGUOUS_MARGIN` of the winner, and always for a person who stands
+   still: there the likelihood prefers the true heading to the twin's by less than
+   one log unit, no more than two climbs of the same pose differ, and a third of the
+   standing starts of ``benchmarks/standing_starts.py`` come out backwards.
 
 The result's :attr:`FirstPose.confidence` is the silhouette agreement of the
 posed model with the frame's foreground, the Dice coefficient 2|M∩S| / (|M| + |S|)
