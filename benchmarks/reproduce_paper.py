@@ -1202,10 +1202,12 @@ def start_section(seeds: list[int]) -> str:
     L += ["### The real recording\n",
           f"`{real.name}` (a man standing still in a T-pose, 4 cameras, 11 frames; no ground truth): the distance of "
           "the tracked joints to the hand-annotated peer `peer_manual.csv`, which its maker puts at 2-4 cm "
-          f"(`python benchmarks/real.py --seeds {listed}`, and with `--no-init`). Issue 23's target: without "
-          "`init_joints.csv`, frame 0 within 60 mm of the peer.\n",
+          f"(`python benchmarks/real.py --seeds {listed}`, and with `--no-init`, then also `--facing=-x`). Issue "
+          "23's target: without `init_joints.csv`, frame 0 within 60 mm of the peer.\n",
           "From `init_joints.csv`:\n", real_table(real, seeds),
-          "Without it, the first pose found from the images:\n", real_table(real, seeds, no_init=True)]
+          "Without it, the first pose found from the images:\n", real_table(real, seeds, no_init=True),
+          "Without it, told which way he faces (`--facing=-x`, his README's; the run asks for it, as he does not "
+          "walk):\n", real_table(real, seeds, no_init=True, facing="-x")]
     return "\n".join(L)
 
 
