@@ -430,3 +430,26 @@ def test_a_person_who_stands_still_is_always_in_doubt_of_his_heading(tmp_path):
     assert pose.ambiguous
     told = TrackConfig(facing="C1")
     assert not find_first_poses(sequence, 0, names, told, np.random.default_rng(0), settings=QUICK)[0][0].ambiguous
+
+
+def test_the_limb_draws_scored_are_those_the_visual_hull_holds():
+    """Of hull_pool times the draws, the limb search scores those whose bones lie most in the hull."""
+    from markerless.initialise import _in_hull, _search_groups
+
+    model = load_preset("default")
+    x = _posed(model, 0.0)
+    shoulder = joint_positions(model, x[None])[0, JOINT_INDEX["l_shoulder"], 2]
+    above = lambda p: p[:, 2] > shoulder + 100.0  # noqa: E731  a "hull" that holds only what is raised
+    group = search_groups(model, ("l_uarm",))[:1]
+    scored = {}
+    for pool in (1, 8):
+        seen = []
+
+        def score(states, seen=seen):
+            seen.append(states.copy())
+            return LikelihoodResult(total=np.zeros(len(states)), parts=np.zeros((len(states), len(model.part_names))))
+
+        _search_groups(score, model, x, 0.0, group, 40, np.random.default_rng(0), above, pool)
+        assert len(seen) == 1 and len(seen[0]) == 40  # the same evaluations either way
+        scored[pool] = _in_hull(model, seen[0], above)
+    assert scored[8].min() >= np.median(scored[1]) and scored[8].mean() > scored[1].mean() + 3, scored

@@ -40,7 +40,9 @@ from markerless.initialise import (
     MOTION_FRAMES,
     MOVING_MM,
     InitSettings,
+    Inside,
     coronal_twin,
+    hull_occupancy,
     locate_person,
     prior_states,
     refine,
@@ -222,18 +224,19 @@ def _masks(sequence: Sequence, config: TrackConfig, views: tuple[str, ...], fram
 
 def _search_body(score: FrameScore, model: BodyModel, blob_centre: NDArray[np.float64],
                  travel: NDArray[np.float64] | None, rng: np.random.Generator,
-                 motions: tuple[NDArray[np.float64], ...], settings: InitSettings
+                 motions: tuple[NDArray[np.float64], ...], settings: InitSettings, inside: Inside
                  ) -> tuple[NDArray[np.float64], float, float]:
     """The best state (D,) of one sized body, its score, and the best score of a pose facing the
     other way (:mod:`markerless.initialise`, steps 3 and 4). blob_centre (3,) mm; travel (2,) the
-    direction to face, or None."""
-    found = search_pose(score, model, prior_states(model, motions), blob_centre, rng, settings, travel)
+    direction to face, or None; inside: the frame's hull test."""
+    found = search_pose(score, model, prior_states(model, motions), blob_centre, rng, settings, travel,
+                        inside=inside)
     state, best = found.state, found.log_likelihood
     iyaw = model.dof_index("root_yaw")
     cos_to_best = np.cos(found.sector_states[:, iyaw] - state[iyaw])  # (S,) against the winner's heading
     rival = float(found.sector_scores[cos_to_best < 0].max(initial=-np.inf))
     if travel is None:  # nothing tells the heading: the twin facing the other way (step 4)
-        twin, twin_score, _ = refine(score, model, coronal_twin(model, state), rng, settings)
+        twin, twin_score, _ = refine(score, model, coronal_twin(model, state), rng, settings, inside)
         if twin_score > best:
             state, best, twin_score = twin, twin_score, best
         rival = max(rival, twin_score)
@@ -267,11 +270,15 @@ def find_first_poses(sequence: Sequence, frame: int, views: tuple[str, ...], con
             moved = np.zeros(3)
         if np.hypot(moved[0], moved[1]) > MOVING_MM:
             travel = moved[:2] / np.hypot(moved[0], moved[1])
+    def in_hull(points: NDArray[np.float64]) -> NDArray[np.bool_]:  # the frame's hull test, (P, 3) -> (P,)
+        return hull_occupancy(rig, obs.masks, points)
+
     found = []  # (name, model, state, score, rival) per body
     for name, model in sized_bodies(load_preset(config.body), blob.top).items():
         score = FrameScore(make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device),
                            obs)
-        found.append((name, model, *_search_body(score, model, blob.centre, travel, rng, motions, settings)))
+        found.append((name, model, *_search_body(score, model, blob.centre, travel, rng, motions, settings,
+                                                 in_hull)))
     poses = []
     for name, model, state, value, rival in sorted(found, key=lambda f: -f[3]):  # stable: the first of the best
         iyaw = model.dof_index("root_yaw")

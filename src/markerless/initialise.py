@@ -28,7 +28,10 @@ the foreground of one frame:
    a shrinking noise; Deutscher & Reid) interleaved with a search of each limb
    drawn uniformly within its joint limits, then of each of its distal parts with
    the twist of the part above (:func:`search_groups`): arms raised in a T-pose
-   are found though no prior pose has them.
+   are found though no prior pose has them. Of ``hull_pool`` times as many draws as
+   are scored, only those whose bones lie most in the visual hull of step 1 are
+   scored (:func:`_in_hull`; the 3D evidence of Mikić et al. 2003 and Cheung et al.
+   2003, used here as a cheap filter of the proposals).
 4. **Facing which way.** Silhouettes look almost the same from the front and the
    back. The user may say which way the person faces (``TrackConfig.facing``, passed
    as ``travel``). Where the person walks (the blob moves by more than
@@ -60,6 +63,10 @@ References
   understanding", IEEE TPAMI 16(2):150-162, 1994.
 - J. Deutscher and I. Reid, "Articulated body motion capture by stochastic
   search", IJCV 61(2):185-205, 2005 (annealing layers, survival rate).
+- I. Mikić, M. Trivedi, E. Hunter, P. Cosman, "Human body model acquisition and
+  tracking using voxel data", IJCV 53(3):199-223, 2003; K. M. Cheung, S. Baker,
+  T. Kanade, "Shape-from-silhouette of articulated objects and its use for human
+  body kinematics estimation and motion capture", CVPR 2003 (the hull as 3D evidence).
 - D. A. Winter, "Biomechanics and Motor Control of Human Movement", 4th ed.,
   Wiley, 2009, ch. 4 (segment lengths as fractions of height: the ankle at 0.039 H).
 """
@@ -67,6 +74,7 @@ References
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 
@@ -90,6 +98,7 @@ from markerless.scoring import ScoreFn
 __all__ = [
     "AMBIGUOUS_MARGIN",
     "InitSettings",
+    "Inside",
     "PersonBlob",
     "PoseSearch",
     "hull_occupancy",
@@ -119,6 +128,17 @@ MOTION_FRAMES = 15
 AMBIGUOUS_MARGIN = 0.5
 """Log-likelihood within which a pose facing the other way makes the heading ambiguous."""
 
+BONES = np.array([[JOINT_INDEX[a], JOINT_INDEX[b]] for a, b in (
+    ("l_shoulder", "l_elbow"), ("l_elbow", "l_wrist"), ("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist"),
+    ("l_hip", "l_knee"), ("l_knee", "l_ankle"), ("r_hip", "r_knee"), ("r_knee", "r_ankle"), ("neck", "head"))])
+"""The bones whose points a limb draw must put in the visual hull, (B, 2) joint indices."""
+
+BONE_STEPS = np.linspace(0.0, 1.0, 5)[1:]
+"""Where along each bone its points lie (its far joint included)."""
+
+Inside = Callable[[NDArray[np.float64]], NDArray[np.bool_]]
+"""A hull test: points (P, 3) world mm -> (P,) bool."""
+
 LIMBS = ("l_uarm", "r_uarm", "l_thigh", "r_thigh", "head")
 """The subtrees the first-pose search redraws whole (those the model has)."""
 
@@ -138,6 +158,8 @@ class InitSettings:
     survival_rate: float = setting(0.5, "α of the annealing: the fraction kept per layer.", OPEN_UNIT)
     limb_draws: int = setting(150, "Uniform draws per limb group in the limb search.", COUNT)
     limb_rounds: int = setting(3, "Rounds of the limb search between the annealing layers.", NON_NEGATIVE)
+    hull_pool: int = setting(8, "Limb draws made per draw scored, the likeliest in the visual hull kept "
+                                "(1: all drawn are scored).", COUNT)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -393,13 +415,31 @@ def search_groups(model: BodyModel, heads: tuple[str, ...]) -> NDArray[np.bool_]
     return np.array(groups).reshape(-1, model.D)
 
 
+def _in_hull(model: BodyModel, states: NDArray[np.float64], inside: Inside) -> NDArray[np.int64]:
+    """How many of each state's :data:`BONES` points lie in the visual hull: states (S, D) -> (S,)."""
+    joints = joint_positions(model, states)  # (S, J, 3)
+    a, b = joints[:, BONES[:, 0]], joints[:, BONES[:, 1]]  # (S, B, 3)
+    t = BONE_STEPS[None, None, :, None]
+    points = a[:, :, None] + t * (b - a)[:, :, None]  # (S, B, T, 3)
+    return inside(points.reshape(-1, 3)).reshape(len(states), -1).sum(axis=1)
+
+
 def _search_groups(score: ScoreFn, model: BodyModel, x: NDArray[np.float64], lx: float, groups: NDArray[np.bool_],
-                   draws: int, rng: np.random.Generator) -> tuple[NDArray[np.float64], float, int]:
+                   draws: int, rng: np.random.Generator, inside: Inside | None = None, pool: int = 1
+                   ) -> tuple[NDArray[np.float64], float, int]:
     """Each group of ``groups (G, D)`` redrawn ``draws`` times uniformly on ``x (D,)``, one after the
-    other; the best whole body replaces ``x`` when it scores higher. -> (state, score, evaluations)."""
+    other; the best whole body replaces ``x`` when it scores higher. -> (state, score, evaluations).
+
+    With a hull test ``inside``, ``pool`` × ``draws`` are drawn and only the ``draws`` that put the most
+    of their bones' points in the visual hull (:func:`_in_hull`; the first drawn among equals) are
+    scored: a uniform draw rarely lands an arm where the person's is, and the hull says cheaply where
+    it cannot be."""
     for group in groups:
-        cand = np.repeat(x[None], draws, axis=0)  # (S, D)
+        n = draws * (pool if inside is not None else 1)
+        cand = np.repeat(x[None], n, axis=0)  # (S, D)
         cand[:, group] = rng.uniform(*redraw_range(cand[:, group], model.lower[group], model.upper[group]))
+        if n > draws:
+            cand = cand[np.argsort(-_in_hull(model, cand, inside), kind="stable")[:draws]]
         total = as_log_weights(score(cand).total)  # (S,)
         b = int(np.argmax(total))
         if total[b] > lx:
@@ -417,10 +457,11 @@ def _noise(model: BodyModel) -> NDArray[np.float64]:
 
 
 def _anneal(score: ScoreFn, model: BodyModel, x: NDArray[np.float64], lx: NDArray[np.float64],
-            groups: NDArray[np.bool_], rng: np.random.Generator, settings: InitSettings
-            ) -> tuple[NDArray[np.float64], float, int]:
+            groups: NDArray[np.bool_], rng: np.random.Generator, settings: InitSettings,
+            inside: Inside | None = None) -> tuple[NDArray[np.float64], float, int]:
     """Annealing from the particles ``x (n, D)`` scored ``lx (n,)``, with the limb search on the best
-    state between some of the layers. -> (best state (D,), its score, evaluations)."""
+    state between some of the layers (its draws picked by the hull test ``inside`` where given).
+    -> (best state (D,), its score, evaluations)."""
     N, L = settings.particles, settings.layers
     sigma = np.sqrt(annealing_noise_scales(L, settings.survival_rate))[:, None] * _noise(model)  # (L, D)
     b = int(np.argmax(lx))
@@ -436,7 +477,8 @@ def _anneal(score: ScoreFn, model: BodyModel, x: NDArray[np.float64], lx: NDArra
         if lx[b] > best_ll:
             best, best_ll = x[b].copy(), float(lx[b])
         if settings.limb_rounds and m in search_after:
-            best, best_ll, n = _search_groups(score, model, best, best_ll, groups, settings.limb_draws, rng)
+            best, best_ll, n = _search_groups(score, model, best, best_ll, groups, settings.limb_draws, rng,
+                                              inside, settings.hull_pool)
             n_eval += n
             w = int(np.argmin(lx))
             x[w], lx[w] = best, best_ll  # the searched body joins the set
@@ -461,7 +503,8 @@ class PoseSearch:
 
 def search_pose(score: ScoreFn, model: BodyModel, prior: NDArray[np.float64], centre: NDArray[np.float64],
                 rng: np.random.Generator, settings: InitSettings = InitSettings(),
-                travel: NDArray[np.float64] | None = None, heading0: float = 0.0) -> PoseSearch:
+                travel: NDArray[np.float64] | None = None, heading0: float = 0.0, inside: Inside | None = None
+                ) -> PoseSearch:
     """The best state for one frame: prior poses × headings at the blob, refined sector by sector.
 
     The scan's hypotheses are kept apart by heading: each of ``settings.sectors``
@@ -480,6 +523,8 @@ def search_pose(score: ScoreFn, model: BodyModel, prior: NDArray[np.float64], ce
     travel: (2,) the direction the person walks on the floor, or None: the winner
         then faces within 90° of it.
     heading0: the first of the evenly spaced headings tried (rad).
+    inside: the frame's hull test (points (P, 3) -> (P,) bool, :func:`hull_occupancy`), which
+        picks the limb draws that are scored (``settings.hull_pool``); None scores every draw.
     """
     ix, iy, iz, iyaw = (model.dof_index(n) for n in ("root_tx", "root_ty", "root_tz", "root_yaw"))
     headings = heading0 + 2 * np.pi * np.arange(settings.headings) / settings.headings  # (Hd,)
@@ -496,7 +541,7 @@ def search_pose(score: ScoreFn, model: BodyModel, prior: NDArray[np.float64], ce
     for k in range(settings.sectors):
         idx = np.flatnonzero(sector == k)
         top = idx[np.argsort(-ll[idx], kind="stable")[: settings.seeds]]
-        x, lx, n = _anneal(score, model, hyp[top], ll[top], groups, rng, settings)
+        x, lx, n = _anneal(score, model, hyp[top], ll[top], groups, rng, settings, inside)
         n_eval += n
         found.append((lx, x))
     order = sorted(range(len(found)), key=lambda i: -found[i][0])
@@ -535,11 +580,13 @@ def coronal_twin(model: BodyModel, state: NDArray[np.float64]) -> NDArray[np.flo
 
 
 def refine(score: ScoreFn, model: BodyModel, x: NDArray[np.float64], rng: np.random.Generator,
-           settings: InitSettings = InitSettings()) -> tuple[NDArray[np.float64], float, int]:
-    """One state (D,) refined as a sector's seeds are (:func:`_anneal`): -> (state, score, evaluations)."""
+           settings: InitSettings = InitSettings(), inside: Inside | None = None
+           ) -> tuple[NDArray[np.float64], float, int]:
+    """One state (D,) refined as a sector's seeds are (:func:`_anneal`, ``inside`` as for
+    :func:`search_pose`): -> (state, score, evaluations)."""
     groups = search_groups(model, tuple(n for n in LIMBS if n in model.part_names))
     x = np.asarray(x, float)[None]
-    return _anneal(score, model, x, as_log_weights(score(x).total), groups, rng, settings)
+    return _anneal(score, model, x, as_log_weights(score(x).total), groups, rng, settings, inside)
 
 
 def silhouette_dice(model_masks: NDArray[np.bool_], masks: NDArray[np.bool_]) -> float:
