@@ -25,6 +25,7 @@ file, and the same seed finds the same pose bit for bit.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -270,9 +271,7 @@ def find_first_poses(sequence: Sequence, frame: int, views: tuple[str, ...], con
             moved = np.zeros(3)
         if np.hypot(moved[0], moved[1]) > MOVING_MM:
             travel = moved[:2] / np.hypot(moved[0], moved[1])
-    def in_hull(points: NDArray[np.float64]) -> NDArray[np.bool_]:  # the frame's hull test, (P, 3) -> (P,)
-        return hull_occupancy(rig, obs.masks, points)
-
+    in_hull = partial(hull_occupancy, rig, obs.masks)  # the frame's hull test, points (P, 3) -> (P,) bool
     found = []  # (name, model, state, score, rival) per body
     for name, model in sized_bodies(load_preset(config.body), blob.top).items():
         score = FrameScore(make_likelihood(config.likelihood, model, rig, config.likelihood_settings, config.device),

@@ -158,8 +158,8 @@ class InitSettings:
     survival_rate: float = setting(0.5, "α of the annealing: the fraction kept per layer.", OPEN_UNIT)
     limb_draws: int = setting(150, "Uniform draws per limb group in the limb search.", COUNT)
     limb_rounds: int = setting(3, "Rounds of the limb search between the annealing layers.", NON_NEGATIVE)
-    hull_pool: int = setting(8, "Limb draws made per draw scored, the likeliest in the visual hull kept "
-                                "(1: all drawn are scored).", COUNT)
+    hull_pool: int = setting(8, "Limb draws made per draw scored: those whose bones lie most in the visual "
+                                "hull are scored (1: every draw is).", COUNT)
 
     def __post_init__(self) -> None:
         check_fields(self)
